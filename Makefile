@@ -1,0 +1,37 @@
+# One set-up path for both Quickstart commands. Each target is quick when already set up.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMPS := .setup-stamps
+GRID ?= default
+export MUJOCO_GL ?= egl
+export PYOPENGL_PLATFORM ?= egl
+export NUMBA_CACHE_DIR ?= $(HOME)/.cache/gap_rl/numba
+
+.PHONY: setup test test-fast grid clean-setup
+
+setup: $(STAMPS)/system $(STAMPS)/venv
+
+$(STAMPS)/system: scripts/install_system_packages.sh
+	bash scripts/install_system_packages.sh
+	@mkdir -p $(STAMPS) && touch $@
+
+$(STAMPS)/venv: pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e ".[dev]"
+	@mkdir -p $(STAMPS) && touch $@
+
+# The whole suite, slow simulator tests included (what CI runs).
+test: setup
+	$(PY) -m pytest -q
+
+# Unit tests only, for the edit-test loop.
+test-fast: setup
+	$(PY) -m pytest -q -m "not slow"
+
+grid: setup
+	$(PY) bench/run.py --grid $(GRID)
+
+clean-setup:
+	rm -rf $(STAMPS)

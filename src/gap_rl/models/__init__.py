@@ -1,0 +1,1 @@
+"""Networks: frozen backbones, the spatial adapter and baseline poolers."""

@@ -1,0 +1,71 @@
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+class Backbone(nn.Module):
+    """A vision backbone that maps images to a spatial feature map.
+
+    ``forward`` takes float images ``[..., 3, H, W]`` in [0, 1] and returns features
+    ``[..., C, h, w]``. It resizes to ``input_size`` and normalises as the backbone's
+    pretraining did. A frozen backbone stays in eval mode with no gradients whatever
+    ``train()`` is called with. ``provenance`` records where its weights came from.
+    """
+
+    out_channels: int
+
+    def __init__(
+        self,
+        *,
+        input_size: int,
+        mean=IMAGENET_MEAN,
+        std=IMAGENET_STD,
+        frozen: bool = True,
+    ):
+        super().__init__()
+        self.input_size = input_size
+        self.frozen = frozen
+        self.register_buffer("mean", torch.tensor(mean).view(3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(std).view(3, 1, 1), persistent=False)
+        self.provenance: dict = {}
+
+    def freeze(self) -> None:
+        self.frozen = True
+        self.requires_grad_(False)
+        self.eval()
+
+    def train(self, mode: bool = True):
+        return super().train(False if self.frozen else mode)
+
+    def preprocess(self, images: torch.Tensor) -> torch.Tensor:
+        if images.shape[-2:] != (self.input_size, self.input_size):
+            images = F.interpolate(
+                images, size=(self.input_size, self.input_size), mode="bilinear",
+                align_corners=False, antialias=True,
+            )
+        return (images - self.mean) / self.std
+
+    def feature_map(self, images: torch.Tensor) -> torch.Tensor:
+        """Preprocessed ``[B, 3, S, S]`` -> ``[B, C, h, w]``."""
+        raise NotImplementedError
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        if images.dim() < 4 or images.shape[-3] != 3:
+            raise ValueError(f"{type(self).__name__} expects images [..., 3, H, W], got {tuple(images.shape)}")
+        if not images.is_floating_point():
+            raise TypeError(f"{type(self).__name__} expects float images in [0, 1], got {images.dtype}")
+        lead = images.shape[:-3]
+        flat = images.reshape(-1, *images.shape[-3:])
+        feats = self.feature_map(self.preprocess(flat))
+        return feats.reshape(*lead, *feats.shape[1:])
+
+    def output_shape(self, height: int, width: int) -> tuple[int, int, int]:
+        """(C, h, w) for input images of the given size."""
+        with torch.no_grad():
+            probe = torch.zeros(1, 3, height, width, device=self.mean.device)
+            return tuple(self(probe).shape[1:])

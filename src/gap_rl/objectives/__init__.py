@@ -1,0 +1,5 @@
+"""Training objectives as TorchRL loss modules."""
+
+from gap_rl.objectives.gap import GAP_TERMS, GAPLoss
+
+__all__ = ["GAP_TERMS", "GAPLoss"]

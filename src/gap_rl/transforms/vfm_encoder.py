@@ -1,0 +1,111 @@
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Composite, Unbounded
+from torchrl.envs.transforms import Transform
+
+from gap_rl.models.backbones import Backbone
+
+
+class VFMEncoder(Transform):
+    """Frozen backbone features for several cameras: ``(cam, "pixels") -> (cam, "features")``.
+
+    Accepts uint8 images ``[..., H, W, 3]`` as envs emit them, or float ``[..., 3, H, W]``
+    in [0, 1] (after ``ToTensorImage``). The backbone runs in eval mode without
+    gradients, in chunks of ``chunk_size`` images so a replay-buffer batch of any size
+    fits in memory. The observation spec gains ``[..., C, h, w]`` float entries.
+
+    Args:
+        backbone: one backbone shared by all cameras, or a mapping camera -> backbone
+            (the paper gives each camera its own instance).
+        cameras: camera names.
+        in_key / out_key: the leaf keys under each camera.
+        keep_pixels: keep the images next to the features (off: they are dropped from
+            outputs and spec, which is what training on features wants).
+    """
+
+    def __init__(
+        self,
+        backbone: Backbone | Mapping[str, Backbone],
+        cameras: Sequence[str],
+        *,
+        in_key: str = "pixels",
+        out_key: str = "features",
+        keep_pixels: bool = True,
+        chunk_size: int = 256,
+    ):
+        cameras = list(cameras)
+        if not cameras:
+            raise ValueError("VFMEncoder needs at least one camera")
+        super().__init__(
+            in_keys=[(cam, in_key) for cam in cameras],
+            out_keys=[(cam, out_key) for cam in cameras],
+        )
+        if isinstance(backbone, Mapping):
+            missing = [cam for cam in cameras if cam not in backbone]
+            if missing:
+                raise KeyError(f"VFMEncoder: no backbone given for cameras {missing}")
+            self.backbones = torch.nn.ModuleDict({cam: backbone[cam] for cam in cameras})
+        else:
+            self.backbones = torch.nn.ModuleDict({cam: backbone for cam in cameras})
+        for net in self.backbones.values():
+            net.freeze()
+        self.cameras = cameras
+        self.keep_pixels = keep_pixels
+        self.chunk_size = chunk_size
+
+    @staticmethod
+    def _as_float_chw(images: torch.Tensor, key) -> torch.Tensor:
+        if images.dtype == torch.uint8:
+            if images.shape[-1] != 3:
+                raise ValueError(f"VFMEncoder: uint8 images at {key!r} must be [..., H, W, 3], got {tuple(images.shape)}")
+            return images.movedim(-1, -3).float().div_(255)
+        if not images.is_floating_point() or images.dim() < 3 or images.shape[-3] != 3:
+            raise ValueError(
+                f"VFMEncoder: images at {key!r} must be uint8 [..., H, W, 3] or float [..., 3, H, W], "
+                f"got {images.dtype} {tuple(images.shape)}"
+            )
+        return images
+
+    def encode(self, camera: str, images: torch.Tensor) -> torch.Tensor:
+        net = self.backbones[camera]
+        images = self._as_float_chw(images, (camera, self.in_keys[0][1]))
+        lead = images.shape[:-3]
+        flat = images.reshape(-1, *images.shape[-3:])
+        with torch.no_grad():
+            feats = torch.cat([net(chunk.to(net.mean.device)) for chunk in flat.split(self.chunk_size)])
+        return feats.reshape(*lead, *feats.shape[1:]).to(images.device)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        for cam, in_key, out_key in zip(self.cameras, self.in_keys, self.out_keys):
+            if in_key not in next_tensordict.keys(include_nested=True):
+                raise KeyError(f"VFMEncoder: input has no entry {in_key!r}")
+            next_tensordict.set(out_key, self.encode(cam, next_tensordict.get(in_key)))
+            if not self.keep_pixels:
+                next_tensordict.del_(in_key)
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        for cam, in_key, out_key in zip(self.cameras, self.in_keys, self.out_keys):
+            spec = observation_spec[in_key]
+            shape = spec.shape
+            if spec.dtype == torch.uint8:
+                batch, (height, width) = shape[:-3], shape[-3:-1]
+            else:
+                batch, (height, width) = shape[:-3], shape[-2:]
+            c, h, w = self.backbones[cam].output_shape(height, width)
+            observation_spec[out_key] = Unbounded(
+                shape=(*batch, c, h, w), dtype=torch.float32, device=spec.device
+            )
+            if not self.keep_pixels:
+                del observation_spec[in_key]
+        return observation_spec
