@@ -1,0 +1,42 @@
+"""A tiny two-camera TorchRL env for transform tests (no simulator)."""
+
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+
+class TwoCameraEnv(EnvBase):
+    """Random uint8 images from two cameras, a 9-D proprio vector, 7-D actions."""
+
+    def __init__(self, size: int = 32, cameras=("agentview", "wrist")):
+        super().__init__(device="cpu", batch_size=torch.Size([]))
+        self.size = size
+        self.cameras = tuple(cameras)
+        pixels = Bounded(0, 255, shape=(size, size, 3), dtype=torch.uint8)
+        self.observation_spec = Composite(
+            {cam: Composite(pixels=pixels.clone()) for cam in self.cameras},
+            observation=Unbounded(shape=(9,), dtype=torch.float32),
+        )
+        self.action_spec = Bounded(-1.0, 1.0, shape=(7,), dtype=torch.float32)
+        self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32)
+
+    def _obs(self) -> TensorDict:
+        images = {
+            cam: {"pixels": torch.randint(0, 256, (self.size, self.size, 3), dtype=torch.uint8, generator=self.rng)}
+            for cam in self.cameras
+        }
+        return TensorDict({**images, "observation": torch.randn(9, generator=self.rng)}, batch_size=[])
+
+    def _reset(self, tensordict=None):
+        return self._obs()
+
+    def _step(self, tensordict):
+        out = self._obs()
+        out["reward"] = torch.zeros(1)
+        out["done"] = torch.zeros(1, dtype=torch.bool)
+        out["terminated"] = torch.zeros(1, dtype=torch.bool)
+        return out
+
+    def _set_seed(self, seed):
+        self.rng = torch.Generator().manual_seed(seed if seed is not None else 0)

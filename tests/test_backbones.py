@@ -1,0 +1,165 @@
+"""Real loading code on checkpoints written here in the official key layouts."""
+
+import pytest
+import torch
+
+from gap_rl.models.backbones import WeightsUnavailableError, build_backbone
+from gap_rl.models.backbones import weights as weights_mod
+
+pytestmark = pytest.mark.usefixtures("quiet_random_init")
+
+
+def _perturbed(module: torch.nn.Module) -> dict:
+    """A state dict that differs from a fresh random init, so loading is observable."""
+    return {k: v + 0.01 * torch.randn_like(v) if v.is_floating_point() else v for k, v in module.state_dict().items()}
+
+
+def test_vc1_loads_mae_checkpoint_dropping_decoder(tmp_path):
+    source = build_backbone("vc1", input_size=32)
+    encoder = _perturbed(source.vit)
+    ckpt = {
+        "model": {**encoder, "mask_token": torch.zeros(1, 1, 512), "decoder_embed.weight": torch.zeros(512, 768),
+                  "decoder_pos_embed": torch.zeros(1, 197, 512)},
+        "epoch": 199,
+    }
+    path = tmp_path / "vc1_vitb.pth"
+    torch.save(ckpt, path)
+    loaded = build_backbone("vc1", weights=path, input_size=32)
+    assert all(torch.equal(loaded.vit.state_dict()[k], v) for k, v in encoder.items())
+    assert loaded.provenance["pretrained"] is True and loaded.provenance["source"] == str(path)
+    assert len(loaded.provenance["sha256"]) == 64
+    assert loaded(torch.rand(2, 3, 40, 40)).shape == (2, 768, 2, 2)
+
+
+def test_dinov2_loads_hub_checkpoint_with_518px_position_grid(tmp_path):
+    source = build_backbone("dinov2", input_size=28)
+    state = _perturbed(source.vit)
+    assert state["pos_embed"].shape == (1, 1 + 37 * 37, 384)  # the hub checkpoint's grid
+    assert any(k.endswith("ls1.gamma") for k in state)
+    path = tmp_path / "dinov2_vits14_pretrain.pth"
+    torch.save({**state, "mask_token": torch.zeros(1, 384)}, path)
+    loaded = build_backbone("dinov2", weights=path, input_size=28)
+    assert all(torch.equal(loaded.vit.state_dict()[k], v) for k, v in state.items())
+    assert loaded(torch.rand(1, 3, 28, 28)).shape == (1, 384, 2, 2)
+
+
+def test_r3m_loads_dataparallel_convnet_and_ignores_language_heads(tmp_path):
+    reference = build_backbone("r3m_18", input_size=64)
+    trunk = _perturbed(reference.trunk)
+    # rebuild torchvision names from the trunk's Sequential indices
+    tv_names = {"0": "conv1", "1": "bn1", "4": "layer1", "5": "layer2", "6": "layer3", "7": "layer4"}
+    tv_state = {}
+    for k, v in trunk.items():
+        head, rest = k.split(".", 1)
+        tv_state[f"{tv_names[head]}.{rest}"] = v
+    ckpt = {"r3m": {**{f"module.convnet.{k}": v for k, v in tv_state.items()},
+                    "module.lang_enc.weight": torch.zeros(3), "module.lang_rew.0.weight": torch.zeros(2)}}
+    path = tmp_path / "r3m_18.pt"
+    torch.save(ckpt, path)
+    loaded = build_backbone("r3m_18", weights=path, input_size=64)
+    assert all(torch.equal(loaded.trunk.state_dict()[k], v) for k, v in trunk.items())
+    assert loaded(torch.rand(1, 3, 64, 64)).shape == (1, 512, 2, 2)
+
+
+def test_r3m_wrong_layout_names_file_and_key(tmp_path):
+    path = tmp_path / "not_r3m.pt"
+    torch.save({"model": {"x": torch.zeros(1)}}, path)
+    with pytest.raises(ValueError, match=r"not_r3m\.pt.*'r3m'"):
+        build_backbone("r3m", weights=path)
+
+
+def test_torchvision_resnet_checkpoint_with_classifier_head(tmp_path):
+    import torchvision
+
+    net = torchvision.models.resnet18()
+    path = tmp_path / "resnet18.pth"
+    torch.save(net.state_dict(), path)
+    backbone = build_backbone("resnet18", weights=path, input_size=64, frozen=False)
+    assert torch.equal(backbone.trunk[0].weight, net.conv1.weight)
+    assert backbone.training is True and all(p.requires_grad for p in backbone.parameters())
+
+
+def test_checkpoint_that_does_not_fit_lists_missing_keys(tmp_path):
+    path = tmp_path / "partial.pth"
+    torch.save({"conv1.weight": torch.zeros(64, 3, 7, 7)}, path)
+    with pytest.raises(ValueError, match=r"partial\.pth.*missing"):
+        build_backbone("resnet18", weights=path)
+
+
+def test_safetensors_checkpoint(tmp_path):
+    from safetensors.torch import save_file
+
+    import torchvision
+
+    net = torchvision.models.resnet18()
+    path = tmp_path / "resnet18.safetensors"
+    save_file({k: v.contiguous() for k, v in net.state_dict().items()}, str(path))
+    backbone = build_backbone("resnet18", weights=path, input_size=32)
+    assert torch.equal(backbone.trunk[0].weight, net.conv1.weight)
+
+
+def test_missing_file_and_offline_pretrained_say_what_to_fetch(tmp_path, monkeypatch):
+    with pytest.raises(WeightsUnavailableError, match="nowhere.pth"):
+        build_backbone("vc1", weights=tmp_path / "nowhere.pth")
+
+    def offline(url, dest):
+        raise OSError("network unreachable")
+
+    monkeypatch.setenv("GAP_RL_WEIGHTS_DIR", str(tmp_path / "weights"))
+    monkeypatch.setattr(weights_mod, "_download", offline)
+    with pytest.raises(WeightsUnavailableError) as err:
+        build_backbone("vc1", weights="pretrained")
+    message = str(err.value)
+    assert "vc1_vitb.pth" in message and str(tmp_path / "weights") in message
+    assert "dl.fbaipublicfiles.com/eai-vc/vc1_vitb.pth" in message
+
+
+def test_pretrained_is_found_in_weights_dir_without_download(tmp_path, monkeypatch):
+    import torchvision
+
+    net = torchvision.models.resnet18()
+    (tmp_path / "w").mkdir()
+    torch.save(net.state_dict(), tmp_path / "w" / "resnet18-f37072fd.pth")
+    monkeypatch.setenv("GAP_RL_WEIGHTS_DIR", str(tmp_path / "w"))
+    monkeypatch.setattr(weights_mod, "_download", lambda *a: pytest.fail("must not download"))
+    backbone = build_backbone("resnet18", weights="pretrained", input_size=32)
+    assert backbone.provenance["url"].startswith("https://download.pytorch.org/")
+    assert torch.equal(backbone.trunk[0].weight, net.conv1.weight)
+
+
+def test_weights_only_refuses_pickled_objects(tmp_path):
+    path = tmp_path / "evil.pth"
+    torch.save({"model": torch.nn.Linear(2, 2)}, path)  # a pickled module, not tensors
+    with pytest.raises(ValueError, match="weights_only=True"):
+        build_backbone("vc1", weights=path)
+
+
+def test_random_init_is_loud_and_recorded():
+    with pytest.warns(UserWarning, match="RANDOMLY INITIALISED"):
+        backbone = build_backbone("r3m_18", weights=None, input_size=32)
+    assert backbone.provenance == {"backbone": "r3m_18", "pretrained": False, "source": "random-init"}
+
+
+def test_frozen_backbone_stays_in_eval_without_grads():
+    backbone = build_backbone("resnet18", input_size=32, stages=3)
+    backbone.train()
+    assert backbone.training is False
+    assert not any(p.requires_grad for p in backbone.parameters())
+
+
+@pytest.mark.parametrize(
+    "name,kwargs,shape",
+    [("vc1", {}, (768, 14, 14)), ("dinov2", {}, (384, 16, 16)), ("r3m", {}, (2048, 7, 7)),
+     ("resnet50", {"norm": "group"}, (2048, 7, 7)), ("resnet18", {"stages": 3, "input_size": 84}, (256, 6, 6))],
+)
+def test_feature_map_shapes_at_default_sizes(name, kwargs, shape):
+    assert build_backbone(name, **kwargs).output_shape(84, 84) == shape
+
+
+def test_bad_names_and_sizes():
+    with pytest.raises(ValueError, match="unknown backbone 'clip'"):
+        build_backbone("clip")
+    with pytest.raises(ValueError, match="multiple of the patch size 14"):
+        build_backbone("dinov2", input_size=100)
+    with pytest.raises(TypeError, match="float images"):
+        build_backbone("resnet18", input_size=32)(torch.zeros(1, 3, 32, 32, dtype=torch.uint8))
