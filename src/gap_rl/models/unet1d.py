@@ -1,0 +1,119 @@
+"""Conditional 1-D temporal U-Net, the denoiser of Diffusion Policy.
+
+Actions ``[B, T, A]`` are convolved along time. Every residual block is modulated by
+FiLM (a per-channel scale and shift) computed from the diffusion-step embedding joined
+with the observation embedding.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+class StepEmbedding(nn.Module):
+    """Sinusoidal embedding of the diffusion step followed by a small MLP."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        if dim % 2:
+            raise ValueError(f"step embedding dim must be even, got {dim}")
+        self.dim = dim
+        self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.Mish(), nn.Linear(4 * dim, dim))
+
+    def forward(self, step: torch.Tensor) -> torch.Tensor:
+        half = self.dim // 2
+        freqs = torch.exp(-math.log(10000.0) * torch.arange(half, device=step.device) / (half - 1))
+        angles = step.float()[:, None] * freqs[None]
+        return self.mlp(torch.cat((angles.sin(), angles.cos()), dim=-1))
+
+
+def _conv_norm_act(cin: int, cout: int, kernel: int, groups: int) -> nn.Sequential:
+    return nn.Sequential(nn.Conv1d(cin, cout, kernel, padding=kernel // 2), nn.GroupNorm(groups, cout), nn.Mish())
+
+
+class FiLMResidualBlock(nn.Module):
+    def __init__(self, cin: int, cout: int, cond_dim: int, kernel: int, groups: int):
+        super().__init__()
+        self.first = _conv_norm_act(cin, cout, kernel, groups)
+        self.second = _conv_norm_act(cout, cout, kernel, groups)
+        self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * cout))
+        self.skip = nn.Conv1d(cin, cout, 1) if cin != cout else nn.Identity()
+
+    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        h = self.first(x)
+        scale, shift = self.film(cond).unsqueeze(-1).chunk(2, dim=1)
+        h = self.second(h * scale + shift)
+        return h + self.skip(x)
+
+
+class ConditionalUnet1D(nn.Module):
+    """``(noisy actions [B, T, A], step [B], obs embedding [B, C]) -> noise estimate [B, T, A]``.
+
+    ``down_dims`` sets the channel width of each level; every level but the last halves
+    T, so T must be divisible by ``2 ** (len(down_dims) - 1)``.
+    """
+
+    def __init__(
+        self,
+        action_dim: int,
+        cond_dim: int,
+        down_dims=(256, 512, 1024),
+        step_embed_dim: int = 256,
+        kernel_size: int = 5,
+        groups: int = 8,
+    ):
+        super().__init__()
+        self.action_dim = action_dim
+        self.levels = len(down_dims)
+        self.step_embedding = StepEmbedding(step_embed_dim)
+        film_dim = step_embed_dim + cond_dim
+        widths = (action_dim, *down_dims)
+        self.down = nn.ModuleList()
+        for i, (cin, cout) in enumerate(zip(widths[:-1], widths[1:])):
+            last = i == len(down_dims) - 1
+            self.down.append(nn.ModuleList([
+                FiLMResidualBlock(cin, cout, film_dim, kernel_size, groups),
+                FiLMResidualBlock(cout, cout, film_dim, kernel_size, groups),
+                nn.Identity() if last else nn.Conv1d(cout, cout, 3, stride=2, padding=1),
+            ]))
+        mid = down_dims[-1]
+        self.mid = nn.ModuleList([
+            FiLMResidualBlock(mid, mid, film_dim, kernel_size, groups),
+            FiLMResidualBlock(mid, mid, film_dim, kernel_size, groups),
+        ])
+        self.up = nn.ModuleList()
+        for cout, cin in zip(reversed(down_dims[:-1]), reversed(down_dims[1:])):
+            self.up.append(nn.ModuleList([
+                FiLMResidualBlock(2 * cin, cout, film_dim, kernel_size, groups),
+                FiLMResidualBlock(cout, cout, film_dim, kernel_size, groups),
+                nn.ConvTranspose1d(cout, cout, 4, stride=2, padding=1),
+            ]))
+        self.head = nn.Sequential(
+            _conv_norm_act(down_dims[0], down_dims[0], kernel_size, groups),
+            nn.Conv1d(down_dims[0], action_dim, 1),
+        )
+
+    def forward(self, sample: torch.Tensor, step: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        if sample.dim() != 3 or sample.shape[-1] != self.action_dim:
+            raise ValueError(f"expected noisy actions [B, T, {self.action_dim}], got {tuple(sample.shape)}")
+        horizon = sample.shape[1]
+        if horizon % (2 ** (self.levels - 1)):
+            raise ValueError(f"horizon {horizon} must be divisible by {2 ** (self.levels - 1)}")
+        if step.dim() == 0:
+            step = step.expand(sample.shape[0])
+        film = torch.cat((self.step_embedding(step), cond), dim=-1)
+        x = sample.transpose(1, 2)
+        skips = []
+        for block_a, block_b, downsample in self.down:
+            x = block_b(block_a(x, film), film)
+            skips.append(x)
+            x = downsample(x)
+        for block in self.mid:
+            x = block(x, film)
+        for block_a, block_b, upsample in self.up:
+            x = torch.cat((x, skips.pop()), dim=1)
+            x = upsample(block_b(block_a(x, film), film))
+        return self.head(x).transpose(1, 2)

@@ -1,0 +1,83 @@
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+
+from gap_rl.models.unet1d import ConditionalUnet1D
+from gap_rl.policy.normalizer import MinMaxNormalizer
+
+
+class ObservationEncoder(nn.Module):
+    """Per-camera pooler outputs over the history, flattened and joined with proprio.
+
+    Reads ``(cam, in_key)`` ``[B, history, C, h, w]`` (features, or pixels when a
+    camera's module starts with a trainable backbone) and ``proprio_key``
+    ``[B, history, D]`` (already normalised); returns ``[B, history * (sum flat + D)]``.
+    Each camera has its own module, as in the paper (§IV).
+    """
+
+    def __init__(
+        self,
+        poolers: Mapping[str, nn.Module],
+        *,
+        history: int,
+        proprio_dim: int,
+        in_key: str = "features",
+        proprio_key: str = "observation",
+    ):
+        super().__init__()
+        self.cameras = list(poolers)
+        self.poolers = nn.ModuleDict(dict(poolers))
+        self.history = history
+        self.in_key = in_key
+        self.proprio_key = proprio_key
+        per_step = sum(p.flat_dim for p in poolers.values()) + proprio_dim
+        self.out_dim = history * per_step
+
+    def forward(self, td: TensorDictBase, proprio: torch.Tensor) -> torch.Tensor:
+        parts = []
+        for cam in self.cameras:
+            x = td.get((cam, self.in_key))
+            if x.shape[1] != self.history:
+                raise ValueError(
+                    f"ObservationEncoder: {(cam, self.in_key)!r} has history {x.shape[1]}, expected {self.history}"
+                )
+            parts.append(self.poolers[cam](x).flatten(2))
+        parts.append(proprio)
+        return torch.cat(parts, dim=-1).flatten(1)
+
+
+class DiffusionPolicy(nn.Module):
+    """Observation encoder + conditional U-Net + the normalisers of actions and proprio."""
+
+    def __init__(
+        self,
+        encoder: ObservationEncoder,
+        *,
+        action_dim: int,
+        proprio_dim: int,
+        horizon: int = 16,
+        down_dims: Sequence[int] = (256, 512, 1024),
+        step_embed_dim: int = 256,
+        kernel_size: int = 5,
+    ):
+        super().__init__()
+        self.encoder = encoder
+        self.horizon = horizon
+        self.action_dim = action_dim
+        self.unet = ConditionalUnet1D(
+            action_dim, encoder.out_dim, down_dims=tuple(down_dims), step_embed_dim=step_embed_dim,
+            kernel_size=kernel_size,
+        )
+        self.action_normalizer = MinMaxNormalizer(action_dim)
+        self.proprio_normalizer = MinMaxNormalizer(proprio_dim)
+
+    def condition(self, td: TensorDictBase) -> torch.Tensor:
+        proprio = self.proprio_normalizer.normalize(td.get(self.encoder.proprio_key))
+        return self.encoder(td, proprio)
+
+    def denoise(self, noisy_actions: torch.Tensor, step: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        return self.unet(noisy_actions, step, cond)
