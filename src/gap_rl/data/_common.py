@@ -1,0 +1,76 @@
+"""Shared pieces of the demo readers: error types and demo-count selection."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ["DemoDataError", "DemoKeyError", "select_names", "sort_numbered"]
+
+
+class DemoDataError(ValueError):
+    """A demonstration file cannot be used as asked.
+
+    The message always names the file and, where one is involved, the key or demo
+    and what was expected. ``path`` and ``key`` are also kept as attributes.
+    """
+
+    def __init__(self, path, message: str, key: str | None = None):
+        self.path = str(path)
+        self.key = key
+        where = f"{self.path}" + (f" [{key}]" if key else "")
+        super().__init__(f"{where}: {message}")
+
+    def __str__(self) -> str:  # keep KeyError subclasses from quoting the text
+        return self.args[0]
+
+
+class DemoKeyError(DemoDataError, KeyError):
+    """A key (group, dataset or demo) the reader needs is absent from the file."""
+
+
+def sort_numbered(names: Sequence[str], prefix: str) -> list[str]:
+    """Names of the form ``<prefix><int>``, sorted by the integer (demo_2 < demo_10)."""
+    keep = []
+    for name in names:
+        if name.startswith(prefix) and name[len(prefix):].isdigit():
+            keep.append(name)
+    return sorted(keep, key=lambda n: int(n[len(prefix):]))
+
+
+def select_names(
+    names: Sequence[str],
+    num_demos: int | None,
+    select: str,
+    seed: int,
+    path: str | Path,
+) -> list[str]:
+    """Pick ``num_demos`` of ``names`` (already in file order).
+
+    ``select="first"`` takes the first N in file order; ``select="random"`` draws N
+    distinct ones with ``numpy.random.default_rng(seed)`` and returns them in file
+    order, so the same (file, N, seed) always gives the same demos. ``None`` takes all.
+    """
+    names = list(names)
+    if not names:
+        raise DemoDataError(path, "the file holds no demonstrations", key="data")
+    if select not in ("first", "random"):
+        raise ValueError(f"select must be 'first' or 'random', got {select!r}")
+    if num_demos is None:
+        return names
+    num_demos = int(num_demos)
+    if num_demos <= 0:
+        raise ValueError(f"num_demos must be positive, got {num_demos}")
+    if num_demos > len(names):
+        raise DemoDataError(
+            path,
+            f"asked for {num_demos} demonstrations but the file holds only {len(names)}",
+            key="data",
+        )
+    if select == "first":
+        return names[:num_demos]
+    rng = np.random.default_rng(seed)
+    chosen = rng.choice(len(names), size=num_demos, replace=False)
+    return [names[i] for i in sorted(chosen.tolist())]
