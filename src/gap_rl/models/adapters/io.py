@@ -1,0 +1,76 @@
+"""Adapter checkpoints: per-camera weights in safetensors plus a JSON description.
+
+A checkpoint is a folder with ``adapter.safetensors`` (keys ``<camera>.<param>``) and
+``adapter.json``::
+
+    {"kind": "keypoint" | "attentive" | "avgpool",
+     "kwargs": {...constructor arguments...},
+     "cameras": ["agentview", "wrist"],
+     "entities": {"agentview": ["robot", "cube"], ...},   # keypoint group order
+     "backbone": {"name": ..., "kwargs": {...}, "provenance": {...}},
+     ... anything else the producer records (steps, losses, seeds)}
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from gap_rl.atomic import atomic_write, atomic_write_json
+from gap_rl.models.adapters.attentive_pooler import AttentivePooler
+from gap_rl.models.adapters.avg_pool import GlobalAvgPool
+from gap_rl.models.adapters.keypoint_adapter import KeypointAdapter
+
+ADAPTER_KINDS = {"keypoint": KeypointAdapter, "attentive": AttentivePooler, "avgpool": GlobalAvgPool}
+WEIGHTS_FILE = "adapter.safetensors"
+META_FILE = "adapter.json"
+
+
+def build_adapter(kind: str, **kwargs) -> torch.nn.Module:
+    if kind not in ADAPTER_KINDS:
+        raise ValueError(f"unknown adapter kind {kind!r}; expected one of {sorted(ADAPTER_KINDS)}")
+    return ADAPTER_KINDS[kind](**kwargs)
+
+
+def save_adapters(folder: str | Path, adapters: Mapping[str, torch.nn.Module], meta: dict) -> Path:
+    """Write the per-camera adapters and their description (both atomically)."""
+    for key in ("kind", "kwargs"):
+        if key not in meta:
+            raise ValueError(f"adapter meta needs {key!r}")
+    folder = Path(folder)
+    tensors = {
+        f"{cam}.{name}": value.detach().cpu().contiguous()
+        for cam, module in adapters.items()
+        for name, value in module.state_dict().items()
+    }
+    atomic_write(folder / WEIGHTS_FILE, lambda tmp: save_file(tensors, tmp))
+    atomic_write_json(folder / META_FILE, {**meta, "cameras": list(adapters)})
+    return folder
+
+
+def load_adapters(folder: str | Path) -> tuple[dict[str, torch.nn.Module], dict]:
+    """Rebuild the adapters saved by :func:`save_adapters`; returns (camera -> module, meta)."""
+    folder = Path(folder)
+    meta_path, weights_path = folder / META_FILE, folder / WEIGHTS_FILE
+    for path in (meta_path, weights_path):
+        if not path.is_file():
+            raise FileNotFoundError(f"adapter checkpoint {folder} has no {path.name}")
+    meta = json.loads(meta_path.read_text())
+    tensors = load_file(str(weights_path))
+    adapters = {}
+    for cam in meta["cameras"]:
+        module = build_adapter(meta["kind"], **meta["kwargs"])
+        prefix = f"{cam}."
+        state = {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
+        result = module.load_state_dict(state, strict=False)
+        if result.missing_keys or result.unexpected_keys:
+            raise ValueError(
+                f"{weights_path}: camera {cam!r} does not fit a {meta['kind']} adapter with "
+                f"{meta['kwargs']}: missing {result.missing_keys}, unexpected {result.unexpected_keys}"
+            )
+        adapters[cam] = module
+    return adapters, meta
