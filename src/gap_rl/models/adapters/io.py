@@ -66,11 +66,12 @@ def load_adapters(folder: str | Path) -> tuple[dict[str, torch.nn.Module], dict]
         module = build_adapter(meta["kind"], **meta["kwargs"])
         prefix = f"{cam}."
         state = {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
-        result = module.load_state_dict(state, strict=False)
-        if result.missing_keys or result.unexpected_keys:
+        try:
+            module.load_state_dict(state, strict=True)
+        except RuntimeError as err:  # missing, unexpected or mis-shaped tensors
             raise ValueError(
                 f"{weights_path}: camera {cam!r} does not fit a {meta['kind']} adapter with "
-                f"{meta['kwargs']}: missing {result.missing_keys}, unexpected {result.unexpected_keys}"
-            )
+                f"{meta['kwargs']}: {err}"
+            ) from err
         adapters[cam] = module
     return adapters, meta
