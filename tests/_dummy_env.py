@@ -2,17 +2,22 @@
 
 import torch
 from tensordict import TensorDict
-from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 
 class TwoCameraEnv(EnvBase):
-    """Random uint8 images from two cameras, a 9-D proprio vector, 7-D actions."""
+    """Random uint8 images from two cameras, a 9-D proprio vector, 7-D actions.
 
-    def __init__(self, size: int = 32, cameras=("agentview", "wrist")):
+    With ``success_after=n`` the episode succeeds (and terminates) at its n-th step.
+    """
+
+    def __init__(self, size: int = 32, cameras=("agentview", "wrist"), success_after: int | None = None):
         super().__init__(device="cpu", batch_size=torch.Size([]))
         self.size = size
         self.cameras = tuple(cameras)
+        self.success_after = success_after
+        self.t = 0
         pixels = Bounded(0, 255, shape=(size, size, 3), dtype=torch.uint8)
         self.observation_spec = Composite(
             {cam: Composite(pixels=pixels.clone()) for cam in self.cameras},
@@ -20,6 +25,8 @@ class TwoCameraEnv(EnvBase):
         )
         self.action_spec = Bounded(-1.0, 1.0, shape=(7,), dtype=torch.float32)
         self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32)
+        if success_after is not None:
+            self.observation_spec["success"] = Binary(n=1, shape=(1,), dtype=torch.bool)
 
     def _obs(self) -> TensorDict:
         images = {
@@ -29,13 +36,21 @@ class TwoCameraEnv(EnvBase):
         return TensorDict({**images, "observation": torch.randn(9, generator=self.rng)}, batch_size=[])
 
     def _reset(self, tensordict=None):
-        return self._obs()
+        self.t = 0
+        out = self._obs()
+        if self.success_after is not None:
+            out["success"] = torch.zeros(1, dtype=torch.bool)
+        return out
 
     def _step(self, tensordict):
+        self.t += 1
         out = self._obs()
-        out["reward"] = torch.zeros(1)
-        out["done"] = torch.zeros(1, dtype=torch.bool)
-        out["terminated"] = torch.zeros(1, dtype=torch.bool)
+        success = self.success_after is not None and self.t >= self.success_after
+        out["reward"] = torch.full((1,), float(success))
+        out["done"] = torch.full((1,), success)
+        out["terminated"] = torch.full((1,), success)
+        if self.success_after is not None:
+            out["success"] = torch.full((1,), success)
         return out
 
     def _set_seed(self, seed):

@@ -4,36 +4,12 @@ import pytest
 import torch
 from torch import nn
 
+from tensordict import TensorDict
+
+from gap_rl.data.synthetic import synthetic_scenes
 from gap_rl.keypoint_metrics import min_pairwise_distance, on_mask_fraction
 from gap_rl.models.adapters import KeypointAdapter
 from gap_rl.objectives import GAPLoss
-from tensordict import TensorDict
-
-SIZE = 64
-COLOURS = torch.tensor([[0.9, 0.1, 0.1], [0.1, 0.2, 0.9]])  # a red and a blue disc
-
-
-def synthetic_scenes(n: int, generator: torch.Generator):
-    """Grey noisy background with two shaded discs at random, non-overlapping places."""
-    images = 0.5 + 0.05 * torch.randn(n, 3, SIZE, SIZE, generator=generator)
-    masks = torch.zeros(n, 2, SIZE, SIZE, dtype=torch.bool)
-    ys, xs = torch.meshgrid(torch.arange(SIZE), torch.arange(SIZE), indexing="ij")
-    for i in range(n):
-        while True:
-            (cx1, cy1, cx2, cy2) = torch.randint(14, SIZE - 14, (4,), generator=generator).tolist()
-            if abs(cx1 - cx2) > 24 or abs(cy1 - cy2) > 24:
-                break
-        r1, r2 = torch.randint(10, 14, (2,), generator=generator).tolist()
-        masks[i, 0] = (xs - cx1) ** 2 + (ys - cy1) ** 2 <= r1**2
-        masks[i, 1] = (xs - cx2) ** 2 + (ys - cy2) ** 2 <= r2**2
-        for m, (cx, cy, extent) in enumerate(((cx1, cy1, r1), (cx2, cy2, r2))):
-            # shading across the object (as lighting gives real objects) lets local
-            # features tell its parts apart; a flat colour only marks its edges
-            u = ((xs - cx) / extent)[masks[i, m]]
-            v = ((ys - cy) / extent)[masks[i, m]]
-            shade = torch.stack((0.25 * u, 0.25 * v, 0.25 * (u + v) / 2))
-            images[i][:, masks[i, m]] = COLOURS[m][:, None] + shade
-    return images.clamp(0, 1), masks
 
 
 def frozen_random_backbone() -> nn.Module:

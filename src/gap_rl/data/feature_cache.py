@@ -1,0 +1,115 @@
+"""Frozen-backbone features computed once per stored frame and kept on disk.
+
+The backbone is frozen, so each frame's features never change: they are computed once
+(fp16, memory-mapped) and every adapter/policy training step reads them instead of
+running the backbone. A cache entry is keyed by the backbone (name, settings, weight
+provenance), the image size and preprocessing, and the demo file and selection; any
+change gives a new key, hence a new entry. Entries appear atomically (built in a temp
+folder, then renamed), so an interrupted build leaves nothing half-written behind.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tqdm.auto import tqdm
+
+from gap_rl.models.backbones import Backbone
+
+PREPROCESS_VERSION = 1  # bump when Backbone.preprocess changes
+
+
+def cache_key(description: dict) -> str:
+    blob = json.dumps(description, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:20]
+
+
+def describe(backbone: Backbone, image_size: int, dataset: dict) -> dict:
+    """Everything a cached feature depends on."""
+    prov = backbone.provenance
+    return {
+        "backbone": getattr(backbone, "variant", type(backbone).__name__),
+        "weights": prov.get("sha256") or f"random-init:{prov.get('init_seed')}",
+        "kwargs": prov.get("kwargs", {}),
+        "input_size": backbone.input_size,
+        "image_size": image_size,
+        "preprocess": PREPROCESS_VERSION,
+        "dataset": dataset,
+    }
+
+
+def dataset_fingerprint(path: str | Path, demo_names: Sequence[str] | None = None) -> dict:
+    stat = Path(path).stat()
+    return {"path": str(Path(path).resolve()), "size": stat.st_size, "mtime": int(stat.st_mtime),
+            "demos": list(demo_names) if demo_names is not None else None}
+
+
+def _encode_all(backbone: Backbone, pixels: torch.Tensor, chunk: int, label: str) -> torch.Tensor:
+    out = []
+    with torch.no_grad():
+        for start in tqdm(range(0, pixels.shape[0], chunk), desc=f"features {label}", unit="chunk", leave=False):
+            batch = pixels[start : start + chunk].permute(0, 3, 1, 2).float().div_(255)
+            out.append(backbone(batch).half())
+    return torch.cat(out)
+
+
+def cached_features(
+    episodes: Sequence[TensorDictBase],
+    backbone: Backbone,
+    cameras: Sequence[str],
+    cache_root: str | Path,
+    dataset: dict,
+    *,
+    chunk_size: int = 128,
+    drop_pixels: bool = True,
+) -> tuple[list[TensorDict], Path]:
+    """Episodes with ``(cam, "features")`` fp16 ``[T, C, h, w]`` added (from the cache when present).
+
+    ``dataset`` identifies the frames (see :func:`dataset_fingerprint`); returns the
+    episodes and the cache entry's folder.
+    """
+    if not episodes:
+        raise ValueError("no episodes to encode")
+    image_size = int(episodes[0].get((cameras[0], "pixels")).shape[-2])
+    key = cache_key(describe(backbone, image_size, dataset))
+    folder = Path(cache_root) / key
+    lengths = [ep.batch_size[0] for ep in episodes]
+    if not (folder / "meta.json").is_file():
+        Path(cache_root).mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=cache_root))
+        try:
+            feats = {}
+            for cam in cameras:
+                pixels = torch.cat([ep.get((cam, "pixels")) for ep in episodes])
+                feats[cam] = {"features": _encode_all(backbone, pixels, chunk_size, cam)}
+            TensorDict(feats, batch_size=[sum(lengths)]).memmap(tmp / "features")
+            (tmp / "meta.json").write_text(json.dumps(
+                {"description": describe(backbone, image_size, dataset), "lengths": lengths}, indent=1, default=str))
+            try:
+                os.replace(tmp, folder)
+            except OSError:  # another process built the same entry meanwhile
+                if not (folder / "meta.json").is_file():
+                    raise
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    meta = json.loads((folder / "meta.json").read_text())
+    if meta["lengths"] != lengths:
+        raise ValueError(f"feature cache {folder} holds episodes of lengths {meta['lengths'][:5]}..., "
+                         f"expected {lengths[:5]}...; delete it to rebuild")
+    stored = TensorDict.load_memmap(folder / "features")
+    out, start = [], 0
+    for ep, length in zip(episodes, lengths):
+        ep = ep.exclude(*[(cam, "pixels") for cam in cameras]) if drop_pixels else ep.clone(False)
+        for cam in cameras:
+            ep.set((cam, "features"), stored[start : start + length][cam, "features"])
+        out.append(ep)
+        start += length
+    return out, folder

@@ -1,0 +1,1 @@
+"""Thin training and evaluation loops over the library's modules."""

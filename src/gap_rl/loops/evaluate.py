@@ -1,0 +1,72 @@
+"""Policy rollouts in the simulator: the pipeline a user would compose by hand."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import torch
+from torchrl.envs import Compose, InitTracker, TransformedEnv
+from tqdm.auto import tqdm
+
+from gap_rl.models.backbones import Backbone
+from gap_rl.policy import DiffusionPolicy
+from gap_rl.policy.actor import DiffusionChunkActor, receding_horizon_actor
+from gap_rl.transforms import VFMEncoder
+from gap_rl.transforms.history import frame_history
+
+
+@dataclass
+class EvalConfig:
+    episodes: int = 20
+    seed: int = 100_000
+    image_size: int = 84
+    max_episode_steps: int | None = None
+    num_inference_steps: int = 10
+    execute: int = 8
+
+
+def policy_env(base_env, policy: DiffusionPolicy, backbone: Backbone | None) -> TransformedEnv:
+    """``TransformedEnv(env, InitTracker ▸ VFMEncoder ▸ frame history)`` for ``policy``.
+
+    ``backbone=None`` for end-to-end policies, which read the frames themselves.
+    """
+    enc = policy.encoder
+    steps = [InitTracker()]
+    if enc.in_key == "features":
+        if backbone is None:
+            raise ValueError("a policy on features needs the frozen backbone")
+        steps.append(VFMEncoder(backbone, enc.cameras, keep_pixels=False))
+    steps.append(frame_history([((cam, enc.in_key), 3) for cam in enc.cameras] + [(enc.proprio_key, 1)], enc.history))
+    return TransformedEnv(base_env, Compose(*steps))
+
+
+def evaluate_policy(base_env, policy: DiffusionPolicy, backbone: Backbone | None, cfg: EvalConfig) -> dict:
+    """Success rate over ``cfg.episodes`` episodes with seeds ``cfg.seed + i``.
+
+    An episode counts as a success when the task's success flag is raised at any step
+    (success-once, as robomimic and ManiSkill's own baselines evaluate).
+    """
+    env = policy_env(base_env, policy, backbone)
+    policy.eval()
+    actor = receding_horizon_actor(
+        DiffusionChunkActor(policy, num_inference_steps=cfg.num_inference_steps, seed=cfg.seed), execute=cfg.execute
+    )
+    max_steps = cfg.max_episode_steps or getattr(base_env, "max_episode_steps", 400)
+    outcomes, lengths = [], []
+    t0 = time.perf_counter()
+    bar = tqdm(range(cfg.episodes), desc="evaluate", unit="ep", dynamic_ncols=True)
+    for i in bar:
+        env.set_seed(cfg.seed + i)
+        with torch.no_grad():
+            rollout = env.rollout(max_steps, actor, break_when_any_done=True)
+        success = bool(rollout["next", "success"].any())
+        outcomes.append(success)
+        lengths.append(rollout.batch_size[0])
+        bar.set_postfix(success=f"{sum(outcomes)}/{len(outcomes)}")
+    elapsed = time.perf_counter() - t0
+    return {
+        "success_rate": sum(outcomes) / len(outcomes), "successes": sum(outcomes), "episodes": len(outcomes),
+        "episode_success": outcomes, "episode_lengths": lengths, "seeds": [cfg.seed + i for i in range(cfg.episodes)],
+        "env_steps_per_second": sum(lengths) / elapsed if elapsed > 0 else None,
+    }

@@ -1,0 +1,109 @@
+"""GAP pretraining of per-camera keypoint adapters on a proxy dataset with masks."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
+
+from gap_rl.data import make_frame_buffer
+from gap_rl.keypoint_metrics import min_pairwise_distance, on_mask_fraction
+from gap_rl.loops.fit import FitConfig, fit
+from gap_rl.models.adapters import KeypointAdapter
+from gap_rl.models.adapters.io import save_adapters
+from gap_rl.objectives import GAP_TERMS, GAPLoss
+
+
+@dataclass
+class PretrainConfig:
+    steps: int = 10_000
+    batch_size: int = 64
+    lr: float = 1e-3
+    num_keypoints: int = 16
+    hidden_channels: int = 256
+    learnable_temperature: bool = False
+    terms: Sequence[str] = GAP_TERMS
+    lambda_center: float = 0.3
+    lambda_spread: float = 0.5
+    lambda_div: float = 2.0
+    delta_min: float = 0.15
+    spread_scale: float = 0.8
+    holdout_episodes: int = 1
+    checkpoint_every: int = 500
+    seed: int = 0
+    cameras: Sequence[str] = field(default_factory=lambda: ["agentview", "wrist"])
+
+
+def _as_float(batch: TensorDictBase, cameras) -> TensorDictBase:
+    for cam in cameras:
+        batch.set((cam, "features"), batch.get((cam, "features")).float())
+    return batch
+
+
+@torch.no_grad()
+def keypoint_quality(adapters: dict, episodes: Sequence[TensorDictBase], cameras, entities) -> dict:
+    """On-mask fraction and spacing per camera and entity, on the given frames."""
+    report = {}
+    for cam in cameras:
+        feats = torch.cat([ep.get((cam, "features")) for ep in episodes]).float()
+        masks = torch.cat([ep.get((cam, "masks")) for ep in episodes])
+        kp = adapters[cam](feats)
+        on = on_mask_fraction(kp, masks).tolist()
+        spacing = min_pairwise_distance(kp, masks.shape[1]).tolist()
+        report[cam] = {name: {"on_mask": on[i], "min_pairwise": spacing[i]} for i, name in enumerate(entities)}
+    return report
+
+
+def pretrain_gap(
+    episodes: Sequence[TensorDictBase],
+    entities: Sequence[str],
+    out_dir: str | Path,
+    cfg: PretrainConfig,
+    *,
+    backbone_meta: dict,
+    logger=None,
+    stop_after: int | None = None,
+) -> dict:
+    """Train adapters with GAPLoss on episodes carrying ``(cam, "features")`` and ``(cam, "masks")``.
+
+    The last ``holdout_episodes`` episodes are held out for the keypoint-quality report.
+    Saves the adapters (see :mod:`gap_rl.models.adapters.io`) in ``out_dir/adapter`` and
+    returns a summary with the report before and after training.
+    """
+    cameras = list(cfg.cameras)
+    if len(episodes) <= cfg.holdout_episodes:
+        raise ValueError(f"need more than {cfg.holdout_episodes} proxy episodes, got {len(episodes)}")
+    train_eps, held_out = episodes[: -cfg.holdout_episodes or None], episodes[-cfg.holdout_episodes:]
+    channels = train_eps[0].get((cameras[0], "features")).shape[-3]
+    kwargs = dict(in_channels=channels, num_keypoints=cfg.num_keypoints, hidden_channels=cfg.hidden_channels,
+                  learnable_temperature=cfg.learnable_temperature)
+    torch.manual_seed(cfg.seed)
+    adapters = {cam: KeypointAdapter(**kwargs) for cam in cameras}
+    network = TensorDictSequential(*[
+        TensorDictModule(adapters[cam], in_keys=[(cam, "features")], out_keys=[(cam, "keypoints")]) for cam in cameras
+    ])
+    loss = GAPLoss(
+        network, cameras=cameras, lambda_center=cfg.lambda_center, lambda_spread=cfg.lambda_spread,
+        lambda_div=cfg.lambda_div, delta_min=cfg.delta_min, spread_scale=cfg.spread_scale, terms=cfg.terms,
+    )
+    before = keypoint_quality(adapters, held_out, cameras, entities)
+    keys = [(cam, k) for cam in cameras for k in ("features", "masks")]
+    buffer = make_frame_buffer(train_eps, keys=keys, batch_size=cfg.batch_size, seed=cfg.seed)
+    fit_cfg = FitConfig(steps=cfg.steps, lr=cfg.lr, checkpoint_every=cfg.checkpoint_every, seed=cfg.seed,
+                        log_every=min(50, cfg.steps))
+    result = fit(loss, buffer, fit_cfg, Path(out_dir) / "train", logger=logger, desc="gap",
+                 prepare=lambda b: _as_float(b, cameras), stop_after=stop_after)
+    summary = {"config": asdict(cfg), "fit": {k: v for k, v in result.items() if k != "ema"}}
+    if not result["finished"]:
+        return summary
+    after = keypoint_quality(adapters, held_out, cameras, entities)
+    summary.update({"keypoints_before": before, "keypoints_after": after})
+    save_adapters(Path(out_dir) / "adapter", adapters, {
+        "kind": "keypoint", "kwargs": kwargs, "entities": {cam: list(entities) for cam in cameras},
+        "backbone": backbone_meta, "pretraining": summary,
+    })
+    return summary

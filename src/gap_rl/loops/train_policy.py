@@ -1,0 +1,67 @@
+"""Few-demo Diffusion Policy training on stored (or cached-feature) windows."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+
+from gap_rl.data import make_sequence_buffer
+from gap_rl.loops.fit import FitConfig, fit
+from gap_rl.objectives.diffusion import DiffusionPolicyLoss
+from gap_rl.policy import DiffusionPolicy
+
+
+@dataclass
+class PolicyTrainConfig:
+    steps: int = 3000
+    batch_size: int = 64
+    lr: float = 3e-4
+    weight_decay: float = 1e-6
+    warmup_steps: int = 100
+    ema_decay: float = 0.999
+    checkpoint_every: int = 500
+    seed: int = 0
+
+
+def _float_features(batch: TensorDictBase, cameras, in_key: str) -> TensorDictBase:
+    if in_key == "features":
+        for cam in cameras:
+            batch.set((cam, in_key), batch.get((cam, in_key)).float())
+    return batch
+
+
+def train_policy(
+    episodes: Sequence[TensorDictBase],
+    policy: DiffusionPolicy,
+    out_dir: str | Path,
+    cfg: PolicyTrainConfig,
+    *,
+    logger=None,
+    stop_after: int | None = None,
+) -> dict:
+    """Fit the normalisers on the demos, then train with ``DiffusionPolicyLoss``.
+
+    Returns a summary with the EMA policy under ``"ema_policy"`` (when finished).
+    """
+    enc = policy.encoder
+    policy.action_normalizer.fit(torch.cat([ep.get("action") for ep in episodes]))
+    policy.proprio_normalizer.fit(torch.cat([ep.get(enc.proprio_key) for ep in episodes]))
+    keys = [(cam, enc.in_key) for cam in enc.cameras] + [enc.proprio_key]
+    buffer = make_sequence_buffer(
+        episodes, history=enc.history, horizon=policy.horizon, batch_size=cfg.batch_size, keys=keys, seed=cfg.seed,
+    )
+    loss = DiffusionPolicyLoss(policy)
+    fit_cfg = FitConfig(
+        steps=cfg.steps, lr=cfg.lr, weight_decay=cfg.weight_decay, warmup_steps=min(cfg.warmup_steps, cfg.steps // 10),
+        checkpoint_every=cfg.checkpoint_every, ema_decay=cfg.ema_decay, seed=cfg.seed, log_every=min(50, cfg.steps),
+    )
+    result = fit(loss, buffer, fit_cfg, Path(out_dir) / "train", logger=logger, desc="policy",
+                 prepare=lambda b: _float_features(b, enc.cameras, enc.in_key), stop_after=stop_after)
+    summary = {"config": asdict(cfg), "fit": {k: v for k, v in result.items() if k != "ema"}}
+    if result["finished"] and result["ema"] is not None:
+        summary["ema_policy"] = result["ema"].averaged.policy
+    return summary

@@ -1,0 +1,27 @@
+"""Backbones built from a config dict, with random initialisation made repeatable.
+
+A random-init backbone's weights come from the RNG; seeding its construction makes
+the same config give the same network in every process, which the feature cache
+relies on (its key includes the init seed) and which the provenance records.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from gap_rl.models.backbones import Backbone, build_backbone
+
+
+def backbone_from_config(cfg: dict) -> Backbone:
+    """``{"name": ..., "weights": None | "pretrained" | path, "init_seed": 0, **kwargs}``."""
+    cfg = dict(cfg)
+    name = cfg.pop("name")
+    weights = cfg.pop("weights", None)
+    init_seed = int(cfg.pop("init_seed", 0))
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(init_seed)
+        backbone = build_backbone(name, weights=weights, **cfg)
+    if not backbone.provenance.get("pretrained"):
+        backbone.provenance["init_seed"] = init_seed
+    backbone.provenance["kwargs"] = cfg
+    return backbone

@@ -1,0 +1,100 @@
+import pytest
+import torch
+
+from gap_rl.data.feature_cache import cached_features
+from gap_rl.data.synthetic import ENTITIES, synthetic_episodes
+from gap_rl.loops.evaluate import EvalConfig, evaluate_policy
+from gap_rl.loops.pretrain import PretrainConfig, pretrain_gap
+from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
+from gap_rl.methods import build_policy
+from gap_rl.models.adapters.io import load_adapters
+from gap_rl.models.backbones.factory import backbone_from_config
+
+from _dummy_env import TwoCameraEnv
+
+pytestmark = pytest.mark.usefixtures("quiet_random_init")
+CAMS = ("agentview", "wrist")
+TINY = {"name": "resnet18", "input_size": 32, "stages": 1, "init_seed": 0}  # 64 x 8 x 8 at 32 px
+
+
+def test_random_init_backbone_is_repeatable_and_recorded():
+    a, b = backbone_from_config(TINY), backbone_from_config(TINY)
+    c = backbone_from_config({**TINY, "init_seed": 1})
+    assert torch.equal(a.trunk[0].weight, b.trunk[0].weight)
+    assert not torch.equal(a.trunk[0].weight, c.trunk[0].weight)
+    assert a.provenance["pretrained"] is False and a.provenance["init_seed"] == 0
+
+
+def test_feature_cache_computes_once_and_invalidates(tmp_path):
+    episodes = synthetic_episodes(2, 5, size=32)
+    backbone = backbone_from_config(TINY)
+    calls = []
+    backbone.register_forward_hook(lambda *a: calls.append(1))
+    dataset = {"path": "synthetic", "demos": [0, 1]}
+    first, folder = cached_features(episodes, backbone, CAMS, tmp_path, dataset)
+    n_calls = len(calls)
+    again, folder2 = cached_features(episodes, backbone, CAMS, tmp_path, dataset)
+    assert n_calls > 0 and len(calls) == n_calls and folder2 == folder
+    assert first[1]["wrist", "features"].dtype == torch.float16
+    expected = backbone(episodes[1]["wrist", "pixels"].permute(0, 3, 1, 2).float() / 255)
+    assert torch.allclose(again[1]["wrist", "features"].float(), expected, atol=1e-2, rtol=1e-2)
+    assert ("wrist", "pixels") not in again[0].keys(True)
+    other, folder3 = cached_features(episodes, backbone_from_config({**TINY, "init_seed": 1}), CAMS, tmp_path, dataset)
+    assert folder3 != folder
+    _, folder4 = cached_features(episodes, backbone, CAMS, tmp_path, {**dataset, "demos": [0, 2]})
+    assert folder4 != folder
+
+
+def _features(episodes, tmp_path, cfg=None):
+    backbone = backbone_from_config(cfg or TINY)
+    with_feats, _ = cached_features(episodes, backbone, CAMS, tmp_path / "cache", {"path": "synthetic"})
+    return with_feats, backbone
+
+
+@pytest.mark.slow
+def test_gap_pretraining_loop_moves_keypoints_onto_masks(tmp_path):
+    episodes = synthetic_episodes(5, 40, size=64)
+    with_feats, backbone = _features(episodes, tmp_path, {**TINY, "input_size": 64})
+    cfg = PretrainConfig(steps=250, batch_size=32, lr=3e-3, num_keypoints=8, hidden_channels=128, checkpoint_every=100)
+    summary = pretrain_gap(with_feats, ENTITIES, tmp_path / "gap", cfg, backbone_meta={"provenance": backbone.provenance})
+    for cam in CAMS:
+        for name in ENTITIES:
+            before = summary["keypoints_before"][cam][name]["on_mask"]
+            after = summary["keypoints_after"][cam][name]["on_mask"]
+            assert after > before + 0.3, (cam, name, before, after)
+    adapters, meta = load_adapters(tmp_path / "gap" / "adapter")
+    assert set(adapters) == set(CAMS) and meta["entities"]["wrist"] == list(ENTITIES)
+    assert meta["backbone"]["provenance"]["pretrained"] is False
+
+
+def _tiny_policy(seed=0):
+    torch.manual_seed(seed)
+    return build_policy("ss", cameras=CAMS, channels=64, proprio_dim=9, action_dim=7,
+                        adapter_cfg={"num_keypoints": 4, "hidden_channels": 8},
+                        policy_cfg={"down_dims": (16, 32), "step_embed_dim": 16})
+
+
+def test_killed_training_resumes_to_the_same_weights(tmp_path):
+    episodes, _ = _features(synthetic_episodes(2, 20, size=32), tmp_path)
+    cfg = PolicyTrainConfig(steps=12, batch_size=8, checkpoint_every=4, warmup_steps=0)
+    unbroken = train_policy(episodes, _tiny_policy(), tmp_path / "a", cfg)
+    # "killed" after 6 steps: the checkpoint from step 4 survives, steps 5-6 are lost
+    partial = train_policy(episodes, _tiny_policy(), tmp_path / "b", cfg, stop_after=6)
+    assert partial["fit"]["finished"] is False and "ema_policy" not in partial
+    resumed = train_policy(episodes, _tiny_policy(seed=123), tmp_path / "b", cfg)
+    assert resumed["fit"]["steps"] == 12
+    a, b = unbroken["ema_policy"].state_dict(), resumed["ema_policy"].state_dict()
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_evaluation_counts_success_once_over_seeded_episodes():
+    backbone = backbone_from_config(TINY)
+    policy = _tiny_policy()
+    cfg = EvalConfig(episodes=3, max_episode_steps=10, num_inference_steps=2)
+    good = evaluate_policy(TwoCameraEnv(size=32, success_after=4), policy, backbone, cfg)
+    assert good["success_rate"] == 1.0 and good["episode_lengths"] == [4, 4, 4]
+    assert good["seeds"] == [cfg.seed, cfg.seed + 1, cfg.seed + 2]
+    bad = evaluate_policy(TwoCameraEnv(size=32, success_after=50), policy, backbone, cfg)
+    assert bad["success_rate"] == 0.0 and bad["episode_lengths"] == [10, 10, 10]
