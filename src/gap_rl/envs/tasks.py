@@ -1,0 +1,108 @@
+"""Task registry: which simulator, cameras and semantic entities each task uses."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Mapping
+
+__all__ = ["TaskSpec", "TASKS"]
+
+
+def _frozen(d: dict) -> Mapping:
+    return MappingProxyType(dict(d))
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """Static description of one task.
+
+    Attributes:
+        name: our task name (key of :data:`TASKS`).
+        simulator: ``"robosuite"`` or ``"maniskill"``.
+        sim_id: the simulator's environment id.
+        cameras: our camera name (``"agentview"``, ``"wrist"``) -> simulator camera name.
+        entities: entity names in mask order; ``"robot"`` is always first.
+        entity_sources: entity -> simulator names that make up the entity (robosuite
+            instance names, ManiSkill actor names). ``"robot"`` is resolved from the
+            simulator's robot model and is not listed here.
+        max_episode_steps: default episode limit (robomimic: 400, tool hang 700).
+        action_dim: size of the action vector (all in [-1, 1]).
+        proprio_dim: size of ``"observation"``.
+        table_color: RGBA for the table top, or ``None`` for the simulator's default.
+        sim_kwargs: extra keyword arguments for the simulator constructor.
+    """
+
+    name: str
+    simulator: str
+    sim_id: str
+    cameras: Mapping[str, str]
+    entities: tuple[str, ...]
+    entity_sources: Mapping[str, tuple[str, ...]]
+    max_episode_steps: int
+    action_dim: int
+    proprio_dim: int = 9
+    table_color: tuple[float, float, float, float] | None = None
+    sim_kwargs: Mapping[str, object] = field(default_factory=lambda: _frozen({}))
+
+    @property
+    def num_entities(self) -> int:
+        return len(self.entities)
+
+
+_RS_CAMS = _frozen({"agentview": "agentview", "wrist": "robot0_eye_in_hand"})
+_MS_CAMS = _frozen({"agentview": "base_camera", "wrist": "hand_camera"})
+WHITE = (1.0, 1.0, 1.0, 1.0)
+
+
+def _rs(name, sim_id, entities, sources, steps=400, **kw):
+    return TaskSpec(
+        name=name,
+        simulator="robosuite",
+        sim_id=sim_id,
+        cameras=_RS_CAMS,
+        entities=("robot",) + tuple(entities),
+        entity_sources=_frozen(sources),
+        max_episode_steps=steps,
+        action_dim=7,
+        **kw,
+    )
+
+
+def _ms(name, sim_id, entities, steps, **kw):
+    return TaskSpec(
+        name=name,
+        simulator="maniskill",
+        sim_id=sim_id,
+        cameras=_MS_CAMS,
+        entities=("robot",) + tuple(entities),
+        entity_sources=_frozen({e: (e,) for e in entities}),
+        max_episode_steps=steps,
+        action_dim=8,
+        **kw,
+    )
+
+
+TASKS: Mapping[str, TaskSpec] = _frozen(
+    {
+        t.name: t
+        for t in [
+            _rs("lift", "Lift", ["cube"], {"cube": ("cube",)}),
+            _rs("lift_white", "Lift", ["cube"], {"cube": ("cube",)}, table_color=WHITE),
+            _rs("can", "PickPlaceCan", ["can"], {"can": ("Can",)}),
+            _rs("square", "NutAssemblySquare", ["square_nut"], {"square_nut": ("SquareNut",)}),
+            _rs(
+                "tool_hang",
+                "ToolHang",
+                ["tool", "frame", "stand"],
+                {"tool": ("tool",), "frame": ("frame",), "stand": ("stand",)},
+                steps=700,
+            ),
+            # ManiSkill limits cover the motion-planning solutions (~70-120 steps).
+            _ms("stack_cube", "StackCube-v1", ["cubeA", "cubeB"], 250),
+            _ms("pick_cube", "PickCube-v1", ["cube"], 200),
+            _ms("place_sphere", "PlaceSphere-v1", ["sphere", "bin"], 250),
+            _ms("place_sphere_white", "PlaceSphere-v1", ["sphere", "bin"], 250, table_color=WHITE),
+        ]
+    }
+)

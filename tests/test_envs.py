@@ -1,0 +1,88 @@
+"""Task registry and TorchRL env wrappers (robosuite, ManiSkill)."""
+
+import numpy as np
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from gap_rl.envs import TASKS, make_env
+
+ALL_TASKS = sorted(TASKS)
+
+
+def test_registry_shape():
+    expected = {
+        "lift", "can", "square", "tool_hang", "stack_cube", "pick_cube", "place_sphere",
+        "lift_white", "place_sphere_white",
+    }
+    assert expected <= set(TASKS)
+    assert TASKS["tool_hang"].entities == ("robot", "tool", "frame", "stand")
+    assert TASKS["stack_cube"].entities == ("robot", "cubeA", "cubeB")
+    assert TASKS["place_sphere"].entities == ("robot", "sphere", "bin")
+    assert TASKS["lift"].max_episode_steps == 400 and TASKS["tool_hang"].max_episode_steps == 700
+    for spec in TASKS.values():
+        assert spec.entities[0] == "robot"
+        assert set(spec.cameras) == {"agentview", "wrist"}
+        assert spec.simulator in ("robosuite", "maniskill")
+        with pytest.raises(Exception):
+            spec.name = "x"  # frozen
+
+
+def test_unknown_task_lists_known():
+    with pytest.raises(ValueError, match="lift"):
+        make_env("no_such_task")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ALL_TASKS)
+def test_env_specs_images_masks(task):
+    env = make_env(task, image_size=64, masks=True, seed=0)
+    try:
+        check_env_specs(env)
+        td = env.reset()
+        spec = TASKS[task]
+        for cam in ("agentview", "wrist"):
+            pix = td[cam, "pixels"]
+            assert pix.shape == (64, 64, 3) and pix.dtype == torch.uint8
+            assert pix.max() > pix.min(), f"{cam} image constant"
+            masks = td[cam, "masks"]
+            assert masks.shape == (spec.num_entities, 64, 64) and masks.dtype == torch.bool
+        assert not torch.equal(td["agentview", "pixels"], td["wrist", "pixels"])
+        # the manipulated object (first non-robot entity) is visible in the agent view
+        assert td["agentview", "masks"][1].any(), f"{spec.entities[1]} not visible"
+        assert td["observation"].shape == (spec.proprio_dim,) and td["observation"].dtype == torch.float32
+        assert td["state"].dtype == torch.float64
+        assert not td["success"].item()
+        out = env.rollout(3)
+        assert out["next", "observation"].shape == (3, spec.proprio_dim)
+    finally:
+        env.close()
+
+
+def _table_brightness(task, seed=0):
+    env = make_env(task, image_size=64, masks=False, seed=seed)
+    try:
+        img = env.reset()["agentview", "pixels"].float()
+    finally:
+        env.close()
+    return img[-16:].mean().item()  # bottom rows: table top in front of the robot
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("base,white", [("lift", "lift_white"), ("place_sphere", "place_sphere_white")])
+def test_white_table_variants(base, white):
+    assert _table_brightness(white) > _table_brightness(base) + 5
+
+
+@pytest.mark.slow
+def test_seed_reproducible():
+    env = make_env("lift", image_size=64, seed=3)
+    try:
+        a = env.reset()["state"]
+        env.set_seed(3)
+        b = env.reset()["state"]
+        env.set_seed(4)
+        c = env.reset()["state"]
+    finally:
+        env.close()
+    assert torch.equal(a, b) and not torch.equal(a, c)
