@@ -29,6 +29,8 @@ METHODS = ("e2e", "ss", "afa", "gap", "avgpool", "policy_pretrain")
 POOLER_KIND = {"e2e": "keypoint", "ss": "keypoint", "gap": "keypoint", "policy_pretrain": "keypoint",
                "afa": "attentive", "avgpool": "avgpool"}
 INIT_FROM_PRETRAINED = {"gap", "policy_pretrain"}
+# poolers that policy_pretrain can pretrain with the action loss (adapter.pooler)
+PRETRAINABLE_POOLERS = {"ss", "afa"}
 
 
 class EndToEndEncoder(nn.Module):
@@ -72,6 +74,8 @@ def build_policy(
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {METHODS}")
     kind = POOLER_KIND[method]
+    if method == "policy_pretrain":
+        kind = POOLER_KIND[adapter_cfg.get("pooler", "ss")]
     kwargs = pooler_kwargs(kind, channels, adapter_cfg)
     poolers = {}
     for cam in cameras:

@@ -1,0 +1,346 @@
+"""One experiment of the grid: (task, method, backbone, demo count, seed) -> success rate.
+
+A run config is a plain dict (see ``configs/base.yaml``). Things several runs share are
+:class:`Artifact` s -- demo datasets, GAP-pretrained adapters, action-pretrained
+adapters -- each built once under ``shared_dir`` and found again by its key. Feature
+caches are shared the same way through :mod:`gap_rl.data.feature_cache`. Every stage
+resumes: collection appends, training continues from its checkpoint, a finished
+evaluation is not redone.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from gap_rl.atomic import atomic_write_json
+from gap_rl.methods import (
+    INIT_FROM_PRETRAINED, METHODS, POOLER_KIND, PRETRAINABLE_POOLERS, build_policy, trainable_parameters,
+)
+from gap_rl.objectives import GAP_TERMS
+
+DEFAULTS = {
+    "backbone": "vc1",
+    "weights": None,
+    "backbone_kwargs": {},
+    "init_seed": 0,
+    "seed": 0,
+    "data": {"image_size": 84, "total_demos": 50, "collect_seed": 0},
+    "proxy": {"task": "lift", "num_demos": 100, "steps": 10_000, "batch_size": 64, "lr": 1e-3,
+              "terms": list(GAP_TERMS), "seed": 0, "policy_steps": 3000},
+    "adapter": {"num_keypoints": 16, "hidden_channels": 256},
+    "policy": {"down_dims": [256, 512, 1024], "history": 2, "horizon": 16, "execute": 8, "step_embed_dim": 256},
+    "train": {"steps": 3000, "batch_size": 64, "lr": 3e-4, "checkpoint_every": 500, "ema_decay": 0.999},
+    "eval": {"episodes": 20, "seed": 100_000, "num_inference_steps": 10, "max_episode_steps": None},
+}
+CAMERAS = ("agentview", "wrist")
+
+
+def with_defaults(cfg: dict) -> dict:
+    """The run config with every unspecified entry filled from :data:`DEFAULTS`."""
+    out = copy.deepcopy(DEFAULTS)
+    for key, value in cfg.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key].update(value)
+        else:
+            out[key] = value
+    return out
+
+
+@dataclass(frozen=True)
+class Artifact:
+    kind: str  # "demos" | "gap_adapter" | "proxy_policy_adapter"
+    key: str
+    config: dict = field(hash=False, compare=False)
+    depends: tuple[str, ...] = ()
+
+
+def _key(kind: str, config: dict) -> str:
+    blob = json.dumps(config, sort_keys=True, default=str).encode()
+    return f"{kind}-{hashlib.sha256(blob).hexdigest()[:12]}"
+
+
+def _backbone_cfg(cfg: dict) -> dict:
+    return {"name": cfg["backbone"], "weights": cfg["weights"], "init_seed": cfg["init_seed"],
+            **cfg["backbone_kwargs"]}
+
+
+def validate_run(cfg: dict) -> None:
+    """Raise ``ValueError`` naming the offending key before anything runs."""
+    from gap_rl.envs import TASKS
+    from gap_rl.models.backbones import BACKBONES
+
+    cfg = with_defaults(cfg)
+    for key in ("task", "method", "num_demos"):
+        if key not in cfg:
+            raise ValueError(f"run config: missing key {key!r}")
+    if cfg["task"] not in TASKS:
+        raise ValueError(f"run config 'task': unknown task {cfg['task']!r}; known: {sorted(TASKS)}")
+    if cfg["method"] not in METHODS:
+        raise ValueError(f"run config 'method': unknown method {cfg['method']!r}; known: {list(METHODS)}")
+    if cfg["backbone"] not in BACKBONES:
+        raise ValueError(f"run config 'backbone': unknown backbone {cfg['backbone']!r}; known: {BACKBONES}")
+    if not 0 < int(cfg["num_demos"]) <= int(cfg["data"]["total_demos"]):
+        raise ValueError(
+            f"run config 'num_demos': {cfg['num_demos']} demos asked but data.total_demos is "
+            f"{cfg['data']['total_demos']}"
+        )
+    weights = cfg["weights"]
+    if weights not in (None, "pretrained") and not Path(weights).is_file():
+        raise ValueError(f"run config 'weights': checkpoint file {weights} does not exist")
+    if weights == "pretrained":
+        from gap_rl.models.backbones import ALIASES
+        from gap_rl.models.backbones.resnet import RESNET_VARIANTS
+        from gap_rl.models.backbones.vit import VIT_VARIANTS
+        from gap_rl.models.backbones.weights import weights_dir
+
+        variant = ALIASES.get(cfg["backbone"], cfg["backbone"])
+        official = {**VIT_VARIANTS, **RESNET_VARIANTS}[variant][1]
+        if not (weights_dir() / official.filename).is_file():
+            # not fatal where a download can happen; recorded so a dry run can say so
+            cfg.setdefault("_warnings", []).append(f"weights file {weights_dir() / official.filename} not present")
+    if cfg["method"] in INIT_FROM_PRETRAINED:
+        proxy = cfg["proxy"]
+        if proxy["task"] not in TASKS:
+            raise ValueError(f"run config 'proxy.task': unknown task {proxy['task']!r}")
+        bad = set(proxy["terms"]) - set(GAP_TERMS)
+        if bad or not proxy["terms"]:
+            raise ValueError(f"run config 'proxy.terms': {proxy['terms']} must be a non-empty subset of {GAP_TERMS}")
+        names = TASKS[proxy["task"]].entities
+        chosen = proxy.get("entities") or names
+        unknown = [e for e in chosen if e not in names]
+        if unknown:
+            raise ValueError(f"run config 'proxy.entities': {unknown} are not entities of {proxy['task']!r} {names}")
+        k = int(cfg["adapter"]["num_keypoints"])
+        if cfg["method"] == "gap" and k % len(chosen):
+            raise ValueError(
+                f"run config 'adapter.num_keypoints': {k} keypoints cannot be split evenly over the "
+                f"{len(chosen)} entities {list(chosen)} of proxy task {proxy['task']!r}; choose a subset "
+                f"with 'proxy.entities'"
+            )
+    if cfg["method"] == "policy_pretrain" and cfg["adapter"].get("pooler", "ss") not in PRETRAINABLE_POOLERS:
+        raise ValueError(f"run config 'adapter.pooler': must be one of {sorted(PRETRAINABLE_POOLERS)}")
+    train = cfg["train"]
+    if train.get("steps") is None and not train.get("epochs"):
+        raise ValueError("run config 'train': give 'steps' or 'epochs'")
+    horizon, levels = int(cfg["policy"]["horizon"]), len(cfg["policy"]["down_dims"])
+    if horizon % (2 ** (levels - 1)):
+        raise ValueError(f"run config 'policy.horizon': {horizon} must be divisible by {2 ** (levels - 1)}")
+
+
+def _demo_artifact(task: str, num_demos: int, image_size: int, masks: bool, seed: int) -> Artifact:
+    config = {"task": task, "num_demos": num_demos, "image_size": image_size, "masks": masks, "seed": seed}
+    return Artifact("demos", _key("demos", config), config)
+
+
+def shared_artifacts(cfg: dict) -> list[Artifact]:
+    """What the run needs that other runs may share, dependencies first."""
+    cfg = with_defaults(cfg)
+    data = cfg["data"]
+    out = [_demo_artifact(cfg["task"], data["total_demos"], data["image_size"], True, data["collect_seed"])]
+    if cfg["method"] in INIT_FROM_PRETRAINED:
+        proxy = cfg["proxy"]
+        demos = _demo_artifact(proxy["task"], proxy["num_demos"], data["image_size"], True, data["collect_seed"])
+        kind = "gap_adapter" if cfg["method"] == "gap" else "proxy_policy_adapter"
+        config = {"demos": demos.key, "backbone": _backbone_cfg(cfg), "adapter": cfg["adapter"],
+                  "proxy": {k: v for k, v in proxy.items() if k != "task"}}
+        if kind == "proxy_policy_adapter":
+            config["policy"] = cfg["policy"]
+        out += [demos, Artifact(kind, _key(kind, config), config, (demos.key,))]
+    return out
+
+
+def artifact_path(artifact: Artifact, shared_dir: Path) -> Path:
+    if artifact.kind == "demos":
+        return Path(shared_dir) / "demos" / f"{artifact.config['task']}-{artifact.key}.hdf5"
+    return Path(shared_dir) / artifact.kind / artifact.key
+
+
+def build_artifact(artifact: Artifact, shared_dir: Path) -> Path:
+    """Build (or finish building) ``artifact``; quick when it is already there."""
+    shared_dir = Path(shared_dir)
+    path = artifact_path(artifact, shared_dir)
+    if artifact.kind == "demos":
+        from gap_rl.collect import collect
+
+        c = artifact.config
+        report = collect(c["task"], c["num_demos"], path, seed=c["seed"], image_size=c["image_size"], masks=c["masks"])
+        if not report.complete:
+            raise RuntimeError(f"demo collection for {c['task']} incomplete: {report.summary()}")
+        return path
+    if (path / "adapter" / "adapter.json").is_file():
+        return path
+    c = artifact.config
+    demos_path = next(p for p in (shared_dir / "demos").glob(f"*-{c['demos']}.hdf5"))
+    if artifact.kind == "gap_adapter":
+        _pretrain_gap_artifact(c, demos_path, path, shared_dir)
+    elif artifact.kind == "proxy_policy_adapter":
+        _pretrain_policy_artifact(c, demos_path, path, shared_dir)
+    else:
+        raise ValueError(f"unknown artifact kind {artifact.kind!r}")
+    return path
+
+
+def _load_with_features(demos_path: Path, backbone, shared_dir: Path, *, num_demos=None, masks=True):
+    from gap_rl.data import list_demos, read_demos
+    from gap_rl.data.feature_cache import cached_features, dataset_fingerprint
+
+    episodes = read_demos(demos_path, num_demos=num_demos, with_masks=masks)
+    names = list_demos(demos_path)[: len(episodes)]
+    return cached_features(episodes, backbone, CAMERAS, shared_dir / "features",
+                           dataset_fingerprint(demos_path, names))[0]
+
+
+def _task_entities(demos_path: Path) -> list[str]:
+    from gap_rl.data import dataset_info
+
+    return list(dataset_info(demos_path)["mask_entities"].values())[0]
+
+
+def _select_entities(episodes, all_entities: list[str], chosen) -> list[str]:
+    """Keep the masks of the ``chosen`` entities (in that order); all when None."""
+    if not chosen:
+        return all_entities
+    index = [all_entities.index(name) for name in chosen]
+    for ep in episodes:
+        for cam in CAMERAS:
+            ep.set((cam, "masks"), ep.get((cam, "masks"))[:, index])
+    return list(chosen)
+
+
+def _pretrain_gap_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Path) -> None:
+    from gap_rl.loops.pretrain import PretrainConfig, pretrain_gap
+    from gap_rl.models.backbones.factory import backbone_from_config
+
+    backbone = backbone_from_config(c["backbone"])
+    episodes = _load_with_features(demos_path, backbone, shared_dir)
+    p, a = c["proxy"], c["adapter"]
+    entities = _select_entities(episodes, _task_entities(demos_path), p.get("entities"))
+    cfg = PretrainConfig(steps=p["steps"], batch_size=p["batch_size"], lr=p["lr"], terms=tuple(p["terms"]),
+                         num_keypoints=a["num_keypoints"], hidden_channels=a["hidden_channels"], seed=p["seed"],
+                         cameras=list(CAMERAS))
+    pretrain_gap(episodes, entities, out, cfg,
+                 backbone_meta={"config": c["backbone"], "provenance": backbone.provenance})
+
+
+def _pretrain_policy_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Path) -> None:
+    """Table IV's baseline: the adapter trained with the action loss on the proxy demos."""
+    from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
+    from gap_rl.methods import pooler_kwargs
+    from gap_rl.models.adapters.io import save_adapters
+    from gap_rl.models.backbones.factory import backbone_from_config
+
+    backbone = backbone_from_config(c["backbone"])
+    episodes = _load_with_features(demos_path, backbone, shared_dir, masks=False)
+    channels = episodes[0].get((CAMERAS[0], "features")).shape[-3]
+    torch.manual_seed(c["proxy"]["seed"])
+    pooler = c["adapter"].get("pooler", "ss")
+    policy = build_policy(pooler, cameras=CAMERAS, channels=channels, proprio_dim=episodes[0]["observation"].shape[-1],
+                          action_dim=episodes[0]["action"].shape[-1], adapter_cfg=c["adapter"], policy_cfg=c["policy"])
+    summary = train_policy(episodes, policy, out, PolicyTrainConfig(steps=c["proxy"]["policy_steps"],
+                                                                     seed=c["proxy"]["seed"]))
+    trained = summary["ema_policy"].encoder.poolers
+    kind = POOLER_KIND[pooler]
+    save_adapters(out / "adapter", {cam: trained[cam] for cam in CAMERAS}, {
+        "kind": kind, "kwargs": pooler_kwargs(kind, channels, c["adapter"]),
+        "backbone": {"config": c["backbone"], "provenance": backbone.provenance},
+        "pretraining": {"objective": "diffusion action loss", "fit": summary["fit"]},
+    })
+
+
+def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
+    """Train and evaluate one run; returns its metrics (see the module docstring)."""
+    from gap_rl.envs import make_env
+    from gap_rl.loops.evaluate import EvalConfig, evaluate_policy
+    from gap_rl.loops.pretrain import keypoint_quality
+    from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
+    from gap_rl.models.adapters.io import load_adapters
+    from gap_rl.models.backbones.factory import backbone_from_config
+
+    cfg = with_defaults(cfg)
+    validate_run(cfg)
+    run_dir, shared_dir = Path(run_dir), Path(shared_dir)
+    timings = {}
+    t0 = time.perf_counter()
+    artifacts = shared_artifacts(cfg)
+    for art in artifacts:
+        build_artifact(art, shared_dir)
+    timings["artifacts_s"] = time.perf_counter() - t0
+
+    target = artifact_path(artifacts[0], shared_dir)
+    e2e = cfg["method"] == "e2e"
+    if e2e:
+        from gap_rl.data import read_demos
+
+        torch.manual_seed(cfg["init_seed"])
+        bb_cfg = {**_backbone_cfg(cfg), "frozen": False, "norm": "group"}
+        backbones = {cam: backbone_from_config(bb_cfg) for cam in CAMERAS}
+        frozen = None
+        provenance = backbones[CAMERAS[0]].provenance
+        episodes = read_demos(target, num_demos=cfg["num_demos"], with_masks=False)
+        channels = backbones[CAMERAS[0]].out_channels
+    else:
+        backbones = None
+        frozen = backbone_from_config(_backbone_cfg(cfg))
+        provenance = frozen.provenance
+        episodes = _load_with_features(target, frozen, shared_dir, num_demos=cfg["num_demos"])
+        channels = episodes[0].get((CAMERAS[0], "features")).shape[-3]
+    pretrained = None
+    if cfg["method"] in INIT_FROM_PRETRAINED:
+        pretrained, _ = load_adapters(artifact_path(artifacts[-1], shared_dir) / "adapter")
+
+    torch.manual_seed(cfg["seed"])
+    policy = build_policy(
+        cfg["method"], cameras=CAMERAS, channels=channels, proprio_dim=episodes[0]["observation"].shape[-1],
+        action_dim=episodes[0]["action"].shape[-1], adapter_cfg=cfg["adapter"], policy_cfg=cfg["policy"],
+        e2e_backbones=backbones, pretrained_adapters=pretrained,
+    )
+    keypoints = {}
+    entities = _task_entities(target)
+    is_keypoint = not e2e and cfg["method"] not in ("afa", "avgpool")
+    if is_keypoint and cfg["adapter"]["num_keypoints"] % len(entities) == 0:
+        keypoints["before_finetune"] = keypoint_quality(policy.encoder.poolers, episodes[-1:], CAMERAS, entities)
+
+    t1 = time.perf_counter()
+    tr = cfg["train"]
+    steps = tr.get("steps")
+    if steps is None:  # an epoch = one pass over the demo frames
+        frames = sum(ep.batch_size[0] for ep in episodes)
+        steps = int(tr["epochs"]) * -(-frames // int(tr["batch_size"]))
+    summary = train_policy(episodes, policy, run_dir, PolicyTrainConfig(
+        steps=steps, batch_size=tr["batch_size"], lr=tr["lr"], checkpoint_every=tr["checkpoint_every"],
+        ema_decay=tr["ema_decay"], seed=cfg["seed"]))
+    timings["train_s"] = time.perf_counter() - t1
+    trained = summary["ema_policy"]
+    if "before_finetune" in keypoints:
+        keypoints["after_finetune"] = keypoint_quality(trained.encoder.poolers, episodes[-1:], CAMERAS, entities)
+
+    eval_file = run_dir / "eval.json"
+    if eval_file.is_file():
+        evaluation = json.loads(eval_file.read_text())
+    else:
+        t2 = time.perf_counter()
+        ev = cfg["eval"]
+        env = make_env(cfg["task"], image_size=cfg["data"]["image_size"], max_episode_steps=ev["max_episode_steps"])
+        try:
+            evaluation = evaluate_policy(env, trained, frozen, EvalConfig(
+                episodes=ev["episodes"], seed=ev["seed"], num_inference_steps=ev["num_inference_steps"],
+                execute=cfg["policy"]["execute"]))
+        finally:
+            env.close()
+        evaluation["seconds"] = time.perf_counter() - t2
+        atomic_write_json(eval_file, evaluation)
+    timings["eval_s"] = evaluation.get("seconds")
+    return {
+        "success_rate": evaluation["success_rate"], "successes": evaluation["successes"],
+        "episodes": evaluation["episodes"], "evaluation": evaluation,
+        "param_counts": trainable_parameters(trained), "provenance": provenance,
+        "training": {k: v for k, v in summary["fit"].items()}, "timings": timings,
+        **({"keypoint_metrics": keypoints} if keypoints else {}),
+    }

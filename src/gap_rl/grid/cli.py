@@ -1,0 +1,127 @@
+"""Command lines behind bench/run.py and bench/report.py."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from gap_rl.grid.api import ApiUnavailable, load_api, real_api_available
+from gap_rl.grid.spec import GridError, filter_runs, load_grid, parse_filters
+
+__all__ = ["run_main", "report_main"]
+
+
+def _run_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="bench/run.py",
+        description="Run a grid of GAP experiments (configs/grids/<name>.yaml), resumably, then report.",
+    )
+    p.add_argument("--grid", required=True, help="grid name (configs/grids/<name>.yaml) or path to a grid file")
+    p.add_argument("--dry-run", action="store_true",
+                   help="validate, then list the runs and the shared artefacts they need, in build order")
+    p.add_argument("--only", action="append", default=[], metavar="KEY=VALUE",
+                   help="keep runs whose config has KEY (dotted path) = VALUE (YAML); repeat a key for "
+                        "'any of', different keys must all match")
+    p.add_argument("--launcher", choices=["local", "ray"], default="local")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local: processes (default 1 = this process); ray: most tasks in flight (default: no limit)")
+    p.add_argument("--address", default="auto", help="ray: cluster address, 'auto' or host:port (default auto)")
+    p.add_argument("--ray-num-cpus", type=float, default=1.0, help="ray: CPUs each task asks for")
+    p.add_argument("--ray-num-gpus", type=float, default=0.0, help="ray: GPUs each task asks for")
+    p.add_argument("--results-root", type=Path, default=Path("results"),
+                   help="results go to <results-root>/<grid name>/ (default results/)")
+    p.add_argument("--shared-dir", type=Path, default=None,
+                   help="shared artefacts folder (default <results-root>/_shared)")
+    p.add_argument("--api", default=None, metavar="MODULE:ATTR",
+                   help="experiment API to call (default gap_rl.experiment; tests pass fakes)")
+    p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def run_main(argv: list[str] | None = None) -> int:
+    args = _run_parser().parse_args(argv)
+    try:
+        grid = load_grid(args.grid)
+        runs = filter_runs(grid.runs, parse_filters(args.only))
+    except GridError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    results_dir = args.results_root / grid.name
+    shared_dir = args.shared_dir or args.results_root / "_shared"
+    if not runs:
+        print(f"grid {grid.name}: no run matches the --only filters", file=sys.stderr)
+        return 2
+
+    from gap_rl.grid.runner import execute_plan, format_plan, make_plan, run_status
+
+    if args.api is None:
+        ok, why = real_api_available()
+        if not ok:
+            if args.dry_run:
+                print(f"warning: {why}; runs listed without validation or artefacts", file=sys.stderr)
+                print(f"grid {grid.name}: {len(runs)} run(s), results {results_dir}")
+                for r in runs:
+                    print(f"  [{run_status(r, results_dir):>7}] {r.id}")
+                return 0
+            print(f"error: {why}", file=sys.stderr)
+            return 2
+    try:
+        api = load_api(args.api)
+        plan = make_plan(grid, api, runs)
+    except (GridError, ApiUnavailable) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if args.dry_run:
+        print(format_plan(plan, results_dir))
+        return 0
+
+    from gap_rl.grid.launchers import RayUnavailable, make_launcher
+
+    try:
+        launcher = make_launcher(args.launcher, workers=args.workers, address=args.address,
+                                 num_cpus=args.ray_num_cpus, num_gpus=args.ray_num_gpus)
+    except RayUnavailable as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    summary = execute_plan(plan, api, launcher, results_dir, shared_dir, progress=not args.no_progress)
+    print(
+        f"grid {grid.name}: {summary['ran_ok']} run(s) finished, {summary['skipped']} skipped (already done), "
+        f"{summary['failed']} failed; {summary['artifacts_built']} artefact(s) built"
+        + (f", {len(summary['artifacts_failed'])} failed" if summary["artifacts_failed"] else "")
+    )
+    for rid in summary["failed_runs"]:
+        print(f"  failed: {rid} (see {results_dir / rid / 'error.json'})")
+    if not args.no_report:
+        from gap_rl.grid.report import make_report
+
+        rep = make_report(results_dir)
+        print(f"report: {results_dir / 'report' / 'report.md'}")
+        if rep["random_init"]:
+            print("note: some backbones were randomly initialised; the numbers are not comparable to the paper")
+    return 1 if summary["failed"] else 0
+
+
+def report_main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="bench/report.py",
+                                description="Tables (md/csv/tex) and plots from results/<grid>.")
+    p.add_argument("results_dir", type=Path, help="results/<grid>")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default <results_dir>/report)")
+    p.add_argument("--paper", type=Path, default=None, help="paper numbers (default configs/paper_results.yaml)")
+    p.add_argument("--paper-table", action="append", default=None,
+                   help="compare only against these tables of the paper file (main, proxy, loss, pretrain, "
+                        "backbone, square_100); default: the grid's report.paper hint, else all")
+    p.add_argument("--no-plots", action="store_true")
+    args = p.parse_args(argv)
+    if not args.results_dir.is_dir():
+        print(f"error: {args.results_dir} is not a folder", file=sys.stderr)
+        return 2
+    from gap_rl.grid.report import make_report
+
+    rep = make_report(args.results_dir, out_dir=args.out, paper_path=args.paper,
+                      paper_tables=args.paper_table, plots=not args.no_plots)
+    print(f"{rep['results']} result(s), {rep['failed']} failed, {rep['missing']} not run yet")
+    for f in rep["files"]:
+        print(f"  wrote {f}")
+    return 0

@@ -1,0 +1,497 @@
+"""Grid runner: expansion, ids, planning, skip/resume, failures, CLI, launchers.
+
+Everything runs against fake experiment functions defined here (no simulator, no
+torch work): the fake run "trains" a deterministic accumulator with a checkpoint per
+step, so a killed run can resume and must end with the same metrics.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+import yaml
+
+from gap_rl.atomic import atomic_write_json
+from gap_rl.grid.api import ExperimentAPI, real_api, real_api_available
+from gap_rl.grid.launchers import InlineLauncher, ProcessLauncher, make_launcher
+from gap_rl.grid.runner import execute_plan, format_plan, make_plan, run_status
+from gap_rl.grid.spec import GridError, expand_grid, filter_runs, load_grid, parse_filters, run_id
+
+REPO = Path(__file__).resolve().parents[1]
+TESTS = Path(__file__).resolve().parent
+
+# ---------------------------------------------------------------- fakes
+
+
+@dataclass(frozen=True)
+class FakeArtifact:
+    kind: str
+    key: str
+    config: dict
+    depends: tuple = ()
+
+
+FAKE_METHODS = {"e2e", "ss", "afa", "gap", "avgpool", "policy_pretrain"}
+
+
+def fake_validate(cfg):
+    for key in ("task", "method", "backbone", "num_demos", "seed"):
+        if key not in cfg:
+            raise ValueError(f"{key}: missing")
+    if cfg["method"] not in FAKE_METHODS:
+        raise ValueError(f"method: unknown method {cfg['method']!r}")
+    total = cfg.get("data", {}).get("total_demos", 50)
+    if cfg["num_demos"] > total:
+        raise ValueError(f"num_demos: {cfg['num_demos']} > data.total_demos={total}")
+
+
+def fake_artifacts(cfg):
+    demos = FakeArtifact("demos", f"demos-{cfg['task']}-{cfg['data']['total_demos']}",
+                         {"task": cfg["task"], "n": cfg["data"]["total_demos"]})
+    arts = [demos]
+    if cfg["method"] == "gap":
+        p = cfg["proxy"]
+        pdemos = FakeArtifact("demos", f"demos-{p['task']}-{p['num_demos']}", {"task": p["task"], "n": p["num_demos"]})
+        terms = "+".join(p["terms"])
+        adapter = FakeArtifact("gap_adapter", f"adapter-{p['task']}-{terms}-{cfg['backbone']}",
+                               {"proxy": p, "backbone": cfg["backbone"], "fail": bool(p.get("fail"))},
+                               (pdemos.key,))
+        arts = [adapter, pdemos, demos]  # deliberately not in build order
+    return arts
+
+
+def fake_build(art, shared_dir):
+    out = Path(shared_dir) / art.key
+    if (out / "done").exists():
+        return out
+    for dep in art.depends:
+        if not (Path(shared_dir) / dep / "done").exists():
+            raise RuntimeError(f"dependency {dep} not built before {art.key}")
+    if art.config.get("fail"):
+        raise RuntimeError(f"simulated build failure of {art.key}")
+    out.mkdir(parents=True, exist_ok=True)
+    with open(Path(shared_dir) / "_builds.log", "a") as f:
+        f.write(art.key + "\n")
+    (out / "done").write_text("ok")
+    return out
+
+
+def _mix(acc: int, x: int) -> int:
+    return (acc * 1103515245 + x * 12345 + 7) % 2147483647
+
+
+def fake_run(cfg, run_dir, shared_dir):
+    for art in fake_artifacts(cfg):
+        if not (Path(shared_dir) / art.key / "done").exists():
+            raise RuntimeError(f"artefact {art.key} missing when the run started")
+    fake = cfg.get("fake", {})
+    if fake.get("fail"):
+        raise ValueError("simulated training failure")
+    ckpt = Path(run_dir) / "ckpt.json"
+    state = json.loads(ckpt.read_text()) if ckpt.exists() else {"step": 0, "acc": cfg["seed"] + 1}
+    resumed_from = state["step"]
+    sleep = float(os.environ.get("GAP_FAKE_STEP_SLEEP", "0"))
+    for step in range(state["step"], cfg["train"]["steps"]):
+        state = {"step": step + 1, "acc": _mix(state["acc"], step + cfg["num_demos"] + len(cfg["method"]))}
+        atomic_write_json(ckpt, state)
+        if sleep:
+            time.sleep(sleep)
+    episodes = cfg["eval"]["episodes"]
+    successes = state["acc"] % (episodes + 1)
+    return {
+        "success_rate": successes / episodes,
+        "successes": successes,
+        "episodes": episodes,
+        "param_counts": {"trainable": 1000 + len(cfg["method"]), "total": 5000},
+        "provenance": {"pretrained": cfg.get("weights") is not None, "backbone": cfg["backbone"]},
+        "timings": {"resumed_from_step": resumed_from},
+        "keypoint_metrics": {"on_mask": (state["acc"] % 97) / 97},
+    }
+
+
+FAKE_API = ExperimentAPI(validate=fake_validate, artifacts=fake_artifacts, build=fake_build, run=fake_run,
+                         name="fake")
+
+
+def smoke_like(**over) -> dict:
+    grid = {
+        "name": "fake_smoke",
+        "base": {
+            "task": "can", "method": "gap", "backbone": "resnet18", "weights": None, "num_demos": 2, "seed": 0,
+            "proxy": {"task": "lift", "num_demos": 2, "steps": 3, "terms": ["center", "spread", "div"]},
+            "data": {"image_size": 32, "total_demos": 4},
+            "train": {"steps": 4, "checkpoint_every": 1},
+            "eval": {"episodes": 4, "seed": 100},
+        },
+        "axes": {"method": ["gap", "ss"], "num_demos": [2, 4], "seed": [0, 1]},
+    }
+    grid.update(over)
+    return grid
+
+
+def write_grid(tmp_path: Path, data: dict) -> Path:
+    p = tmp_path / f"{data.get('name', 'g')}.yaml"
+    p.write_text(yaml.safe_dump(data, sort_keys=False))
+    return p
+
+
+def run_grid(grid_data, results_root: Path, launcher=None):
+    grid = expand_grid(grid_data, grid_data["name"])
+    plan = make_plan(grid, FAKE_API)
+    summary = execute_plan(plan, FAKE_API, launcher or InlineLauncher(), results_root / grid.name,
+                           results_root / "_shared", progress=False)
+    return grid, summary
+
+
+def metrics_of(results_dir: Path) -> dict:
+    out = {}
+    for p in sorted(results_dir.glob("*/result.json")):
+        res = json.loads(p.read_text())
+        m = dict(res["metrics"])
+        m.pop("timings")
+        out[res["run_id"]] = m
+    return out
+
+
+def builds(results_root: Path) -> list[str]:
+    log = results_root / "_shared" / "_builds.log"
+    return log.read_text().split() if log.exists() else []
+
+
+def cli(*args, env_extra=None, timeout=60):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(TESTS), str(REPO / "src"), env.get("PYTHONPATH", "")])
+    env.update(env_extra or {})
+    return subprocess.run([sys.executable, str(REPO / "bench" / "run.py"), *args], capture_output=True,
+                          text=True, env=env, timeout=timeout, cwd=REPO)
+
+
+# ---------------------------------------------------------------- expansion and ids
+
+
+def test_run_id_is_stable_and_config_sensitive():
+    cfg = smoke_like()["base"]
+    shuffled = dict(reversed(list(cfg.items())))
+    assert run_id(cfg) == run_id(shuffled)
+    assert run_id(cfg).startswith("can-gap-resnet18-n2-s0-")
+    changed = json.loads(json.dumps(cfg))
+    changed["train"]["steps"] = 5
+    assert run_id(changed) != run_id(cfg)
+    a = [r.id for r in expand_grid(smoke_like(), "x").runs]
+    b = [r.id for r in expand_grid(smoke_like(), "x").runs]
+    assert a == b and len(set(a)) == len(a) == 8
+
+
+def test_expansion_axes_root_axis_include_exclude(tmp_path):
+    (tmp_path / "parent.yaml").write_text(yaml.safe_dump({"base": {"task": "can", "seed": 0, "x": {"a": 1, "b": 2}},
+                                                         "axes": {"seed": [0]}}))
+    data = {
+        "name": "g",
+        "extends": ["parent"],
+        "base": {"num_demos": 15, "x.b": 3, "backbone": "vc1", "method": "ss"},
+        "axes": {
+            "_row": [{"method": "ss", "backbone": "r3m"}, {"method": "afa", "backbone": "vc1"}],
+            "task": ["can", "square"],
+            "x": [{"a": 10}],
+        },
+        "include": [{"method": "gap", "axes": {"seed": [0, 1]}}],
+        "exclude": [{"method": "afa", "task": ["square", "tool_hang"]}],
+    }
+    grid = expand_grid(data, "g", source=write_grid(tmp_path, data))
+    combos = sorted((r.config["method"], r.config["backbone"], r.config["task"], r.config["seed"]) for r in grid.runs)
+    assert combos == [("afa", "vc1", "can", 0), ("gap", "vc1", "can", 0), ("gap", "vc1", "can", 1),
+                      ("ss", "r3m", "can", 0), ("ss", "r3m", "square", 0)]
+    ss = next(r for r in grid.runs if r.config["method"] == "ss")
+    assert ss.config["x"] == {"a": 10, "b": 3}  # mapping axis values merge; dotted base keys too
+    gap = next(r for r in grid.runs if r.config["method"] == "gap")
+    assert gap.config["x"] == {"a": 1, "b": 3}  # include starts from base, not from the product
+
+
+@pytest.mark.parametrize(
+    "data, key",
+    [
+        ({"name": "g", "base": {}, "axis": {}}, "axis"),
+        ({"name": "g", "base": {"task": "can"}, "axes": {"seed": []}}, "seed"),
+        ({"name": "g", "base": {"task": "can", "method": "ss", "backbone": "r3m", "num_demos": 1}}, "seed"),
+        ({"name": "g", "base": {}, "axes": {"_row": [1, 2]}}, "_row"),
+    ],
+)
+def test_malformed_grid_names_the_key(data, key):
+    with pytest.raises(GridError, match=key):
+        expand_grid(data, "g")
+
+
+def test_only_filters():
+    runs = expand_grid(smoke_like(), "x").runs
+    assert len(filter_runs(runs, parse_filters(["method=gap"]))) == 4
+    assert len(filter_runs(runs, parse_filters(["method=gap", "num_demos=2"]))) == 2
+    assert len(filter_runs(runs, parse_filters(["num_demos=2", "num_demos=4", "seed=1"]))) == 4
+    assert len(filter_runs(runs, parse_filters(["proxy.terms=[div,center,spread]"]))) == 8
+    with pytest.raises(GridError, match="key=value"):
+        parse_filters(["method"])
+
+
+# ---------------------------------------------------------------- execution
+
+
+def test_full_run_then_rerun_does_nothing(tmp_path):
+    grid, summary = run_grid(smoke_like(), tmp_path)
+    assert summary["ran_ok"] == 8 and summary["failed"] == 0 and summary["skipped"] == 0
+    # each shared artefact once, dependencies first
+    assert builds(tmp_path) == ["demos-lift-2", "adapter-lift-center+spread+div-resnet18", "demos-can-4"]
+    res = json.loads((tmp_path / "fake_smoke" / grid.runs[0].id / "result.json").read_text())
+    for key in ("config", "config_hash", "metrics", "seeds", "versions", "provenance", "param_counts", "timings",
+                "host", "git"):
+        assert key in res
+    assert res["versions"]["torch"] and res["versions"]["torchrl"] and res["versions"]["tensordict"]
+    assert "gap_rl" in res["versions"] and "robosuite" in res["versions"] and "mani_skill" in res["versions"]
+    assert res["seeds"] == {"seed": 0, "eval_seed": 100}
+    first = metrics_of(tmp_path / "fake_smoke")
+
+    _, again = run_grid(smoke_like(), tmp_path)
+    assert again["ran_ok"] == 0 and again["skipped"] == 8 and again["artifacts_built"] == 0
+    assert builds(tmp_path) == ["demos-lift-2", "adapter-lift-center+spread+div-resnet18", "demos-can-4"]
+    assert metrics_of(tmp_path / "fake_smoke") == first
+
+
+def test_result_with_other_config_hash_is_rerun(tmp_path):
+    grid, _ = run_grid(smoke_like(), tmp_path)
+    path = tmp_path / "fake_smoke" / grid.runs[0].id / "result.json"
+    res = json.loads(path.read_text())
+    res["config_hash"] = "0" * 64
+    path.write_text(json.dumps(res))
+    path.with_name("ckpt.json").unlink()
+    assert run_status(grid.runs[0], tmp_path / "fake_smoke") == "partial"
+    _, again = run_grid(smoke_like(), tmp_path)
+    assert again["ran_ok"] == 1 and again["skipped"] == 7
+
+
+def test_failing_run_is_recorded_and_others_finish(tmp_path):
+    data = smoke_like(include=[{"method": "ss", "seed": 7, "fake": {"fail": True}}])
+    grid, summary = run_grid(data, tmp_path)
+    assert summary["ran_ok"] == 8 and summary["failed"] == 1
+    bad = next(r for r in grid.runs if r.config.get("fake"))
+    err = json.loads((tmp_path / "fake_smoke" / bad.id / "error.json").read_text())
+    assert "simulated training failure" in err["error"] and "Traceback" in err["traceback"]
+    assert err["attempts"] == 1 and err["config_hash"] == bad.hash
+    assert not (tmp_path / "fake_smoke" / bad.id / "result.json").exists()
+    _, again = run_grid(data, tmp_path)  # failed runs are retried
+    assert again["failed"] == 1 and again["skipped"] == 8
+    assert json.loads((tmp_path / "fake_smoke" / bad.id / "error.json").read_text())["attempts"] == 2
+
+
+def test_failing_artifact_fails_only_its_dependants(tmp_path):
+    data = smoke_like(include=[{"method": "gap", "proxy": {"task": "lift", "terms": ["div"], "fail": True}}])
+    grid, summary = run_grid(data, tmp_path)
+    assert summary["ran_ok"] == 8 and summary["failed"] == 1
+    assert summary["artifacts_failed"] == ["adapter-lift-div-resnet18"]
+    bad = next(r for r in grid.runs if r.config["proxy"].get("fail"))
+    err = json.loads((tmp_path / "fake_smoke" / bad.id / "error.json").read_text())
+    assert "adapter-lift-div-resnet18" in err["error"]
+    assert list((tmp_path / "fake_smoke" / "_errors").glob("artifact-*.json"))
+
+
+def test_bad_config_fails_before_anything_runs(tmp_path):
+    data = smoke_like(include=[{"method": "ss", "num_demos": 9}])
+    with pytest.raises(GridError, match="num_demos") as exc:
+        make_plan(expand_grid(data, "fake_smoke"), FAKE_API)
+    assert "1 of 9" in str(exc.value)
+    grid_file = write_grid(tmp_path, data)
+    out = cli("--grid", str(grid_file), "--api", "test_grid:FAKE_API", "--results-root", str(tmp_path / "r"))
+    assert out.returncode == 2
+    assert "num_demos" in out.stderr and "data.total_demos" in out.stderr
+    assert not (tmp_path / "r").exists()  # nothing built, nothing run
+
+
+def test_unknown_method_names_key(tmp_path):
+    data = smoke_like(include=[{"method": "magic"}])
+    with pytest.raises(GridError, match="method: unknown method 'magic'"):
+        make_plan(expand_grid(data, "fake_smoke"), FAKE_API)
+
+
+def test_dry_run_lists_runs_and_artifacts_in_build_order(tmp_path):
+    grid_file = write_grid(tmp_path, smoke_like())
+    out = cli("--grid", str(grid_file), "--api", "test_grid:FAKE_API", "--results-root", str(tmp_path / "r"),
+              "--dry-run", "--only", "seed=0")
+    assert out.returncode == 0, out.stderr
+    text = out.stdout
+    assert "4 run(s)" in text and "pending 4" in text
+    assert "shared artefacts, in build order (3; demos 2, gap_adapter 1)" in text
+    assert text.index("demos-lift-2") < text.index("adapter-lift-center+spread+div-resnet18")
+    assert "(used by 2 run(s))" in text and "(used by 4 run(s))" in text
+    assert text.count("[pending]") == 4
+    assert not (tmp_path / "r").exists()
+
+
+def test_cli_full_run_writes_report_and_exit_code(tmp_path):
+    data = smoke_like(include=[{"method": "ss", "seed": 7, "fake": {"fail": True}}])
+    grid_file = write_grid(tmp_path, data)
+    out = cli("--grid", str(grid_file), "--api", "test_grid:FAKE_API", "--results-root", str(tmp_path),
+              "--no-progress")
+    assert out.returncode == 1, out.stderr  # one run failed
+    assert "8 run(s) finished, 0 skipped (already done), 1 failed" in out.stdout
+    report = (tmp_path / "fake_smoke" / "report" / "report.md").read_text()
+    assert "RANDOM INIT" in report and "## Failed runs" in report
+    assert (tmp_path / "fake_smoke" / "report" / "plots" / "success_can.png").stat().st_size > 1000
+
+
+def test_killed_run_resumes_to_the_same_metrics(tmp_path):
+    data = smoke_like(axes={"method": ["gap", "ss"], "seed": [0]})
+    data["base"]["train"]["steps"] = 12
+    grid_file = write_grid(tmp_path, data)
+    # unbroken reference
+    ref = cli("--grid", str(grid_file), "--api", "test_grid:FAKE_API", "--results-root", str(tmp_path / "ref"),
+              "--no-report", "--no-progress")
+    assert ref.returncode == 0, ref.stderr
+    # slow run, killed with SIGKILL once the first run has a checkpoint part-way
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(TESTS), str(REPO / "src"), env.get("PYTHONPATH", "")])
+    env["GAP_FAKE_STEP_SLEEP"] = "0.1"
+    root = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, str(REPO / "bench" / "run.py"), "--grid", str(grid_file), "--api",
+                             "test_grid:FAKE_API", "--results-root", str(root), "--no-report", "--no-progress"],
+                            env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 30
+    try:
+        while time.time() < deadline:
+            ckpts = [json.loads(p.read_text()) for p in root.glob("fake_smoke/*/ckpt.json")]
+            if any(3 <= c["step"] < 12 for c in ckpts):
+                break
+            time.sleep(0.02)
+        else:
+            pytest.fail("the slow run never wrote a checkpoint")
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    results = list(root.glob("fake_smoke/*/result.json"))
+    for p in results:  # whatever exists parses
+        json.loads(p.read_text())
+    assert len(results) < 2
+    resumed = cli("--grid", str(grid_file), "--api", "test_grid:FAKE_API", "--results-root", str(root),
+                  "--no-report", "--no-progress")
+    assert resumed.returncode == 0, resumed.stderr
+    assert metrics_of(root / "fake_smoke") == metrics_of(tmp_path / "ref" / "fake_smoke")
+    resumed_from = [json.loads(p.read_text())["timings"]["resumed_from_step"]
+                    for p in root.glob("fake_smoke/*/result.json")]
+    assert max(resumed_from) >= 3  # the killed run really continued from its checkpoint
+
+
+def test_process_pool_launcher_matches_inline(tmp_path):
+    _, inline = run_grid(smoke_like(), tmp_path / "a")
+    _, pooled = run_grid(smoke_like(), tmp_path / "b", launcher=ProcessLauncher(2))
+    assert pooled["ran_ok"] == inline["ran_ok"] == 8
+    assert metrics_of(tmp_path / "a" / "fake_smoke") == metrics_of(tmp_path / "b" / "fake_smoke")
+    assert sorted(builds(tmp_path / "b")) == sorted(builds(tmp_path / "a"))
+
+
+def test_make_launcher_choices():
+    assert isinstance(make_launcher("local"), InlineLauncher)
+    with pytest.raises(ValueError, match="launcher"):
+        make_launcher("slurm")
+
+
+def _ray_or_skip():
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        pytest.skip("ray is not installed in this environment (add 'ray' to the dev extras to run this test)")
+    return ray
+
+
+def test_ray_launcher_unavailable_message(tmp_path):
+    try:
+        import ray  # noqa: F401
+        pytest.skip("ray is installed; the missing-ray message is not reachable")
+    except ImportError:
+        pass
+    grid_file = write_grid(tmp_path, smoke_like())
+    out = cli("--grid", str(grid_file), "--api", "test_grid:FAKE_API", "--results-root", str(tmp_path / "r"),
+              "--launcher", "ray")
+    assert out.returncode == 2 and "ray" in out.stderr and "not installed" in out.stderr
+
+
+@pytest.mark.slow
+def test_ray_launcher_local_instance(tmp_path):
+    ray = _ray_or_skip()
+    from gap_rl.grid.launchers import RayLauncher
+
+    # the fake API lives in this test module: let the Ray workers import it
+    tests_dir = str(Path(__file__).resolve().parent)
+    path = os.pathsep.join(p for p in (tests_dir, os.environ.get("PYTHONPATH", "")) if p)
+    ray.init(num_cpus=1, include_dashboard=False, runtime_env={"env_vars": {"PYTHONPATH": path}})
+    try:
+        _, summary = run_grid(smoke_like(axes={"method": ["gap", "ss"], "seed": [0]}), tmp_path / "ray",
+                              launcher=RayLauncher(address=None))
+        _, ref = run_grid(smoke_like(axes={"method": ["gap", "ss"], "seed": [0]}), tmp_path / "ref")
+    finally:
+        ray.shutdown()
+    assert summary["ran_ok"] == 2 and summary["failed"] == 0
+    assert metrics_of(tmp_path / "ray" / "fake_smoke") == metrics_of(tmp_path / "ref" / "fake_smoke")
+
+
+# ---------------------------------------------------------------- the shipped grids
+
+
+SHIPPED = {"default": 8, "smoke": 2, "paper": 288, "square_100": 9, "loss_ablation": 21, "proxy_ablation": 72,
+           "pretrain_ablation": 15, "backbone_ablation": 78}
+
+
+@pytest.mark.parametrize("name, count", sorted(SHIPPED.items()))
+def test_shipped_grids_expand(name, count):
+    grid = load_grid(name)
+    assert len(grid.runs) == count
+    assert len({r.id for r in grid.runs}) == count
+
+
+def test_paper_grid_is_table_one():
+    grid = load_grid("paper")
+    rows = {}
+    for r in grid.runs:
+        c = r.config
+        rows.setdefault(c["task"], set()).add((c["method"], c["backbone"]))
+        assert c["weights"] == "pretrained" and c["adapter"]["num_keypoints"] == 16
+        assert c["train"]["epochs"] == 1000 and c["train"]["batch_size"] == 512
+        assert c["proxy"] == {"task": "lift", "num_demos": 100, "steps": 10000,
+                              "terms": ["center", "spread", "div"], "batch_size": 64}
+    common = {("e2e", "resnet50"), ("ss", "r3m"), ("ss", "dinov2"), ("ss", "vc1"), ("gap", "vc1")}
+    assert rows["can"] == common | {("afa", "vc1")}
+    for task in ("square", "tool_hang", "stack_cube"):
+        assert rows[task] == common | {("afa", "r3m")}
+    assert sorted({r.config["num_demos"] for r in grid.runs}) == [15, 20, 30, 50]
+    assert sorted({r.config["seed"] for r in grid.runs}) == [0, 1, 2]
+    terms = {tuple(sorted(r.config["proxy"]["terms"])) for r in load_grid("loss_ablation").runs}
+    assert len(terms) == 7
+
+
+def test_paper_grid_validates_and_dry_runs_with_real_api(tmp_path):
+    ok, why = real_api_available()
+    if not ok:
+        pytest.skip(f"real experiment API unavailable, cannot validate the paper grid: {why}")
+    grid = load_grid("paper")
+    plan = make_plan(grid, real_api())
+    assert len(plan.runs) == 288 and plan.artifacts
+    assert "288 run(s)" in format_plan(plan, tmp_path / "paper")
+
+
+@pytest.mark.parametrize("name", sorted(set(SHIPPED) - {"paper"}))
+def test_other_grids_validate_with_real_api(name):
+    ok, why = real_api_available()
+    if not ok:
+        pytest.skip(f"real experiment API unavailable: {why}")
+    make_plan(load_grid(name), real_api())
+
+
+def test_dry_run_without_api_lists_runs(tmp_path):
+    ok, _ = real_api_available()
+    if ok:
+        pytest.skip("real experiment API importable; the runs-only fallback is not used")
+    out = cli("--grid", "paper", "--dry-run", "--results-root", str(tmp_path))
+    assert out.returncode == 0 and "288 run(s)" in out.stdout and "without validation" in out.stderr
