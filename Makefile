@@ -30,8 +30,11 @@ test: setup
 test-fast: setup
 	$(PY) -m pytest -q -m "not slow"
 
+# The main job: the experiment grid (default: configs/grids/default.yaml), then its report.
+# Two worker processes with one thread each use a 2-core machine best.
+WORKERS ?= 2
 grid: setup
-	$(PY) bench/run.py --grid $(GRID)
+	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} $(PY) bench/run.py --grid $(GRID) --workers $(WORKERS)
 
 clean-setup:
 	rm -rf $(STAMPS)

@@ -136,7 +136,7 @@ def fit(
         done = step + 1
         if done % cfg.log_every == 0 or done == cfg.steps:
             last = {k: float(v.detach()) for k, v in losses.items() if v.numel() == 1}
-            last["loss"] = float(total)
+            last["loss"] = float(total.detach())
             last["lr"] = sched.get_last_lr()[0]
             bar.set_postfix(loss=f"{last['loss']:.4f}")
             if logger is not None:
