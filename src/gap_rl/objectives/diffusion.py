@@ -38,6 +38,11 @@ class DiffusionPolicyLoss(LossModule):
         self.policy = policy
         self.noise_scheduler = training_scheduler(num_train_timesteps)
 
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        enc = self.policy.encoder
+        return [(cam, enc.in_key) for cam in enc.cameras] + [enc.proprio_key, self.tensor_keys.action]
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         actions = tensordict.get(self.tensor_keys.action)
         if actions.dim() != 3 or actions.shape[1:] != (self.policy.horizon, self.policy.action_dim):

@@ -1,0 +1,224 @@
+"""Throughput of the pipeline's stages on this machine (prints measured figures).
+
+  python bench/perf.py                       # everything, CPU-sized settings
+  python bench/perf.py --only backbones gap  # a subset
+  python bench/perf.py --json perf.json
+
+Stages: backbone frames/s encoded; GAP pretraining steps/s and policy training
+steps/s, each with the feature cache (adapter on stored features) and without it
+(backbone run on every batch); evaluation env steps/s with the policy vs the bare env.
+Training stages use synthetic frames (no simulator); evaluation uses a real task.
+Backbones are randomly initialised here (speed does not depend on the weights).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import warnings
+
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule, TensorDictSequential
+
+warnings.filterwarnings("ignore", message=".*RANDOMLY INITIALISED.*")
+
+from gap_rl.data import make_frame_buffer, make_sequence_buffer  # noqa: E402
+from gap_rl.data.synthetic import synthetic_episodes  # noqa: E402
+from gap_rl.methods import build_policy  # noqa: E402
+from gap_rl.models.adapters import KeypointAdapter  # noqa: E402
+from gap_rl.models.backbones.factory import backbone_from_config  # noqa: E402
+from gap_rl.objectives import GAPLoss  # noqa: E402
+from gap_rl.objectives.diffusion import DiffusionPolicyLoss  # noqa: E402
+
+CAMS = ("agentview", "wrist")
+CPU_BACKBONE = {"name": "resnet18", "stages": 3, "input_size": 84}
+
+
+def timed(fn, n: int, warmup: int = 2) -> float:
+    """Calls per second of ``fn`` over ``n`` calls after ``warmup``."""
+    for _ in range(warmup):
+        fn()
+    t0 = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return n / (time.perf_counter() - t0)
+
+
+def bench_backbones(args) -> dict:
+    out = {}
+    specs = [CPU_BACKBONE, {"name": "r3m_18", "input_size": 224}, {"name": "r3m", "input_size": 224},
+             {"name": "dinov2", "input_size": 224}, {"name": "vc1", "input_size": 224}]
+    images = torch.rand(args.batch, 3, args.image_size, args.image_size)
+    for spec in specs:
+        net = backbone_from_config(spec)
+        with torch.no_grad():
+            rate = timed(lambda: net(images), n=args.backbone_batches, warmup=1) * args.batch
+        label = f"{spec['name']}@{spec['input_size']}"
+        out[label] = rate
+        print(f"backbone {label:>18}: {rate:8.1f} frames/s  (map {net.output_shape(args.image_size, args.image_size)})")
+    return out
+
+
+def _episodes(args):
+    return synthetic_episodes(args.episodes, args.length, size=args.image_size, seed=0)
+
+
+def _with_features(episodes, backbone):
+    out = []
+    for ep in episodes:
+        ep = ep.clone()
+        for cam in CAMS:
+            px = ep.get((cam, "pixels")).permute(0, 3, 1, 2).float() / 255
+            with torch.no_grad():
+                ep.set((cam, "features"), backbone(px).half())
+        out.append(ep)
+    return out
+
+
+def _pixels_to_features(backbone):
+    def prepare(batch):
+        for cam in CAMS:
+            px = batch.get((cam, "pixels"))
+            images = px.movedim(-1, -3).float() / 255
+            with torch.no_grad():
+                batch.set((cam, "features"), backbone(images))
+        return batch
+
+    return prepare
+
+
+def bench_gap(args) -> dict:
+    backbone = backbone_from_config(CPU_BACKBONE)
+    episodes = _episodes(args)
+    cached = _with_features(episodes, backbone)
+    out = {}
+    for hidden in args.hidden:
+        adapters = {cam: KeypointAdapter(backbone.out_channels, 16, hidden) for cam in CAMS}
+        net = TensorDictSequential(*[TensorDictModule(adapters[c], [(c, "features")], [(c, "keypoints")]) for c in CAMS])
+        loss = GAPLoss(net, cameras=CAMS)
+        optim = torch.optim.AdamW(loss.parameters(), lr=1e-3)
+        for label, eps, keys, prep in (
+            ("cache", cached, [(c, k) for c in CAMS for k in ("features", "masks")], None),
+            ("no-cache", episodes, [(c, k) for c in CAMS for k in ("pixels", "masks")], _pixels_to_features(backbone)),
+        ):
+            rb = make_frame_buffer(eps, keys=keys, batch_size=64, seed=0)
+
+            def step():
+                batch = rb.sample()
+                if prep is not None:
+                    batch = prep(batch)
+                else:
+                    for c in CAMS:
+                        batch.set((c, "features"), batch.get((c, "features")).float())
+                losses = loss(batch)
+                total = sum(v for k, v in losses.items() if k.startswith("loss_"))
+                optim.zero_grad()
+                total.backward()
+                optim.step()
+
+            rate = timed(step, n=args.train_steps)
+            out[f"hidden{hidden}/{label}"] = rate
+            print(f"GAP pretraining (hidden {hidden:3d}, batch 64, 2 cams, {label:>8}): {rate:6.1f} steps/s"
+                  f"  -> 10k steps in {10_000 / rate / 60:5.1f} min")
+    return out
+
+
+def bench_policy(args) -> dict:
+    backbone = backbone_from_config(CPU_BACKBONE)
+    episodes = _episodes(args)
+    cached = _with_features(episodes, backbone)
+    out = {}
+    policy = build_policy("ss", cameras=CAMS, channels=backbone.out_channels, proprio_dim=9, action_dim=7,
+                          adapter_cfg={"num_keypoints": 16, "hidden_channels": 64},
+                          policy_cfg={"down_dims": (64, 128, 256)})
+    policy.action_normalizer.fit(torch.cat([e["action"] for e in episodes]))
+    policy.proprio_normalizer.fit(torch.cat([e["observation"] for e in episodes]))
+    loss = DiffusionPolicyLoss(policy)
+    optim = torch.optim.AdamW(loss.parameters(), lr=3e-4)
+    for label, eps, key, prep in (("cache", cached, "features", None),
+                                  ("no-cache", episodes, "pixels", _pixels_to_features(backbone))):
+        rb = make_sequence_buffer(eps, keys=[(c, key) for c in CAMS] + ["observation"], batch_size=args.policy_batch,
+                                  seed=0)
+
+        def step():
+            batch = rb.sample()
+            if prep is not None:
+                batch = prep(batch)
+            else:
+                for c in CAMS:
+                    batch.set((c, "features"), batch.get((c, "features")).float())
+            total = loss(batch)["loss_diffusion"]
+            optim.zero_grad()
+            total.backward()
+            optim.step()
+
+        rate = timed(step, n=args.train_steps)
+        out[label] = rate
+        print(f"policy training (U-Net 64/128/256, batch {args.policy_batch}, {label:>8}): {rate:6.1f} steps/s")
+    return out
+
+
+def bench_eval(args) -> dict:
+    from gap_rl.envs import make_env
+    from gap_rl.loops.evaluate import policy_env
+    from gap_rl.policy.actor import DiffusionChunkActor, receding_horizon_actor
+
+    backbone = backbone_from_config(CPU_BACKBONE)
+    env = make_env(args.task, image_size=args.image_size)
+    n = args.eval_steps
+    env.set_seed(0)
+    t0 = time.perf_counter()
+    env.rollout(n, break_when_any_done=False)
+    bare = n / (time.perf_counter() - t0)
+    policy = build_policy("ss", cameras=CAMS, channels=backbone.out_channels, proprio_dim=9,
+                          action_dim=env.action_spec.shape[-1], adapter_cfg={"num_keypoints": 16, "hidden_channels": 64},
+                          policy_cfg={"down_dims": (64, 128, 256)}).eval()
+    penv = policy_env(env, policy, backbone)
+    actor = receding_horizon_actor(DiffusionChunkActor(policy, num_inference_steps=10, seed=0), execute=8)
+    penv.set_seed(0)
+    t0 = time.perf_counter()
+    with torch.no_grad():
+        penv.rollout(n, actor, break_when_any_done=False)
+    with_policy = n / (time.perf_counter() - t0)
+    overhead = bare / with_policy - 1
+    print(f"evaluation on {args.task} @{args.image_size}px: bare env {bare:5.1f} steps/s, with policy "
+          f"{with_policy:5.1f} steps/s (policy adds {overhead:+.0%} per env step)")
+    env.close()
+    return {"bare_env_steps_per_s": bare, "policy_env_steps_per_s": with_policy, "policy_overhead": overhead}
+
+
+STAGES = {"backbones": bench_backbones, "gap": bench_gap, "policy": bench_policy, "eval": bench_eval}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--only", nargs="+", choices=sorted(STAGES), default=list(STAGES))
+    p.add_argument("--image-size", type=int, default=84)
+    p.add_argument("--batch", type=int, default=32, help="images per backbone call")
+    p.add_argument("--backbone-batches", type=int, default=3)
+    p.add_argument("--train-steps", type=int, default=40)
+    p.add_argument("--policy-batch", type=int, default=64)
+    p.add_argument("--hidden", type=int, nargs="+", default=[64, 256], help="adapter widths to time")
+    p.add_argument("--episodes", type=int, default=4)
+    p.add_argument("--length", type=int, default=60)
+    p.add_argument("--task", default="lift")
+    p.add_argument("--eval-steps", type=int, default=80)
+    p.add_argument("--json", help="also write the figures here")
+    args = p.parse_args(argv)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} cores; "
+          "backbones randomly initialised (speed only)")
+    results = {name: STAGES[name](args) for name in args.only}
+    if args.json:
+        from gap_rl.atomic import atomic_write_json
+
+        atomic_write_json(args.json, {"results": results, "argv": sys.argv[1:], "torch": torch.__version__,
+                                      "threads": torch.get_num_threads()})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
