@@ -216,7 +216,7 @@ def _select_entities(episodes, all_entities: list[str], chosen) -> list[str]:
 
 def _pretrain_gap_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Path) -> None:
     from gap_rl.loops.pretrain import PretrainConfig, pretrain_gap
-    from gap_rl.models.backbones.factory import backbone_from_config
+    from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
 
     backbone = backbone_from_config(c["backbone"])
     episodes = _load_with_features(demos_path, backbone, shared_dir)
@@ -225,8 +225,7 @@ def _pretrain_gap_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Pat
     cfg = PretrainConfig(steps=p["steps"], batch_size=p["batch_size"], lr=p["lr"], terms=tuple(p["terms"]),
                          num_keypoints=a["num_keypoints"], hidden_channels=a["hidden_channels"], seed=p["seed"],
                          cameras=list(CAMERAS))
-    pretrain_gap(episodes, entities, out, cfg,
-                 backbone_meta={"config": c["backbone"], "provenance": backbone.provenance})
+    pretrain_gap(episodes, entities, out, cfg, backbone_meta=backbone_meta(c["backbone"], backbone))
 
 
 def _pretrain_policy_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Path) -> None:
@@ -234,7 +233,7 @@ def _pretrain_policy_artifact(c: dict, demos_path: Path, out: Path, shared_dir: 
     from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
     from gap_rl.methods import pooler_kwargs
     from gap_rl.models.adapters.io import save_adapters
-    from gap_rl.models.backbones.factory import backbone_from_config
+    from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
 
     backbone = backbone_from_config(c["backbone"])
     episodes = _load_with_features(demos_path, backbone, shared_dir, masks=False)
@@ -249,7 +248,7 @@ def _pretrain_policy_artifact(c: dict, demos_path: Path, out: Path, shared_dir: 
     kind = POOLER_KIND[pooler]
     save_adapters(out / "adapter", {cam: trained[cam] for cam in CAMERAS}, {
         "kind": kind, "kwargs": pooler_kwargs(kind, channels, c["adapter"]),
-        "backbone": {"config": c["backbone"], "provenance": backbone.provenance},
+        "backbone": backbone_meta(c["backbone"], backbone),
         "pretraining": {"objective": "diffusion action loss", "fit": summary["fit"]},
     })
 

@@ -12,6 +12,7 @@ import torch
 from gap_rl.models.adapters import KeypointAdapter
 from gap_rl.models.adapters.io import load_adapters
 from gap_rl.models.backbones import Backbone, build_backbone
+from gap_rl.models.backbones.factory import backbone_from_config
 
 RANDOM_ADAPTER_NOTE = (
     "RANDOM ADAPTER: the keypoint adapter is randomly initialised, not GAP-pretrained; "
@@ -133,7 +134,11 @@ class KeypointPredictor:
             raise KeyError(f"{folder}/adapter.json has no 'backbone': {{'name': ...}} entry to rebuild the backbone from")
         if isinstance(weights, str) and weights == "meta":
             weights = weights_from_meta(backbone_meta)
-        backbone = build_backbone(backbone_meta["name"], weights=weights, **dict(backbone_meta.get("kwargs") or {}))
+        # the recorded init seed rebuilds a randomly initialised backbone exactly
+        backbone = backbone_from_config({
+            "name": backbone_meta["name"], "weights": weights, "init_seed": backbone_meta.get("init_seed", 0),
+            **dict(backbone_meta.get("kwargs") or {}),
+        })
         expected = adapters[next(iter(adapters))].in_channels
         if backbone.out_channels != expected:
             raise ValueError(

@@ -25,3 +25,10 @@ def backbone_from_config(cfg: dict) -> Backbone:
         backbone.provenance["init_seed"] = init_seed
     backbone.provenance["kwargs"] = cfg
     return backbone
+
+
+def backbone_meta(cfg: dict, backbone: Backbone) -> dict:
+    """What an adapter checkpoint records to rebuild its backbone (random init included)."""
+    kwargs = {k: v for k, v in cfg.items() if k not in ("name", "weights", "init_seed")}
+    return {"name": cfg["name"], "kwargs": kwargs, "init_seed": int(cfg.get("init_seed", 0)),
+            "provenance": backbone.provenance}
