@@ -20,6 +20,7 @@ from pathlib import Path
 import torch
 
 from gap_rl.atomic import atomic_write_json
+from gap_rl.loops.datasets import CAMERAS, demos_with_features, mask_entities, select_entities
 from gap_rl.methods import (
     INIT_FROM_PRETRAINED, METHODS, POOLER_KIND, PRETRAINABLE_POOLERS, build_policy, trainable_parameters,
 )
@@ -39,7 +40,6 @@ DEFAULTS = {
     "train": {"steps": 3000, "batch_size": 64, "lr": 3e-4, "checkpoint_every": 500, "ema_decay": 0.999},
     "eval": {"episodes": 20, "seed": 100_000, "num_inference_steps": 10, "max_episode_steps": None},
 }
-CAMERAS = ("agentview", "wrist")
 
 
 def with_defaults(cfg: dict) -> dict:
@@ -187,41 +187,14 @@ def build_artifact(artifact: Artifact, shared_dir: Path) -> Path:
     return path
 
 
-def _load_with_features(demos_path: Path, backbone, shared_dir: Path, *, num_demos=None, masks=True):
-    from gap_rl.data import list_demos, read_demos
-    from gap_rl.data.feature_cache import cached_features, dataset_fingerprint
-
-    episodes = read_demos(demos_path, num_demos=num_demos, with_masks=masks)
-    names = list_demos(demos_path)[: len(episodes)]
-    return cached_features(episodes, backbone, CAMERAS, shared_dir / "features",
-                           dataset_fingerprint(demos_path, names))[0]
-
-
-def _task_entities(demos_path: Path) -> list[str]:
-    from gap_rl.data import dataset_info
-
-    return list(dataset_info(demos_path)["mask_entities"].values())[0]
-
-
-def _select_entities(episodes, all_entities: list[str], chosen) -> list[str]:
-    """Keep the masks of the ``chosen`` entities (in that order); all when None."""
-    if not chosen:
-        return all_entities
-    index = [all_entities.index(name) for name in chosen]
-    for ep in episodes:
-        for cam in CAMERAS:
-            ep.set((cam, "masks"), ep.get((cam, "masks"))[:, index])
-    return list(chosen)
-
-
 def _pretrain_gap_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Path) -> None:
     from gap_rl.loops.pretrain import PretrainConfig, pretrain_gap
     from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
 
     backbone = backbone_from_config(c["backbone"])
-    episodes = _load_with_features(demos_path, backbone, shared_dir)
+    episodes = demos_with_features(demos_path, backbone, shared_dir / "features")
     p, a = c["proxy"], c["adapter"]
-    entities = _select_entities(episodes, _task_entities(demos_path), p.get("entities"))
+    entities = select_entities(episodes, mask_entities(demos_path), p.get("entities"))
     cfg = PretrainConfig(steps=p["steps"], batch_size=p["batch_size"], lr=p["lr"], terms=tuple(p["terms"]),
                          num_keypoints=a["num_keypoints"], hidden_channels=a["hidden_channels"], seed=p["seed"],
                          cameras=list(CAMERAS))
@@ -236,7 +209,7 @@ def _pretrain_policy_artifact(c: dict, demos_path: Path, out: Path, shared_dir: 
     from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
 
     backbone = backbone_from_config(c["backbone"])
-    episodes = _load_with_features(demos_path, backbone, shared_dir, masks=False)
+    episodes = demos_with_features(demos_path, backbone, shared_dir / "features", masks=False)
     channels = episodes[0].get((CAMERAS[0], "features")).shape[-3]
     torch.manual_seed(c["proxy"]["seed"])
     pooler = c["adapter"].get("pooler", "ss")
@@ -260,7 +233,8 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     from gap_rl.loops.pretrain import keypoint_quality
     from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
     from gap_rl.models.adapters.io import load_adapters
-    from gap_rl.models.backbones.factory import backbone_from_config
+    from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
+    from gap_rl.policy.io import save_policy
 
     cfg = with_defaults(cfg)
     validate_run(cfg)
@@ -288,7 +262,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
         backbones = None
         frozen = backbone_from_config(_backbone_cfg(cfg))
         provenance = frozen.provenance
-        episodes = _load_with_features(target, frozen, shared_dir, num_demos=cfg["num_demos"])
+        episodes = demos_with_features(target, frozen, shared_dir / "features", num_demos=cfg["num_demos"])
         channels = episodes[0].get((CAMERAS[0], "features")).shape[-3]
     pretrained = None
     if cfg["method"] in INIT_FROM_PRETRAINED:
@@ -301,7 +275,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
         e2e_backbones=backbones, pretrained_adapters=pretrained,
     )
     keypoints = {}
-    entities = _task_entities(target)
+    entities = mask_entities(target)
     is_keypoint = not e2e and cfg["method"] not in ("afa", "avgpool")
     if is_keypoint and cfg["adapter"]["num_keypoints"] % len(entities) == 0:
         keypoints["before_finetune"] = keypoint_quality(policy.encoder.poolers, episodes[-1:], CAMERAS, entities)
@@ -317,6 +291,13 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
         ema_decay=tr["ema_decay"], seed=cfg["seed"]))
     timings["train_s"] = time.perf_counter() - t1
     trained = summary["ema_policy"]
+    save_policy(run_dir / "policy", trained, {
+        "method": cfg["method"], "cameras": list(CAMERAS), "channels": channels,
+        "proprio_dim": episodes[0]["observation"].shape[-1], "action_dim": episodes[0]["action"].shape[-1],
+        "adapter": cfg["adapter"], "policy": cfg["policy"], "task": cfg["task"], "num_demos": cfg["num_demos"],
+        "seed": cfg["seed"],
+        "backbone": backbone_meta(bb_cfg if e2e else _backbone_cfg(cfg), backbones[CAMERAS[0]] if e2e else frozen),
+    })
     if "before_finetune" in keypoints:
         keypoints["after_finetune"] = keypoint_quality(trained.encoder.poolers, episodes[-1:], CAMERAS, entities)
 

@@ -26,28 +26,33 @@ class EvalConfig:
     execute: int = 8
 
 
-def policy_env(base_env, policy: DiffusionPolicy, backbone: Backbone | None) -> TransformedEnv:
+def policy_env(base_env, policy: DiffusionPolicy, backbone: Backbone | None, *, keep_pixels: bool = False
+               ) -> TransformedEnv:
     """``TransformedEnv(env, InitTracker ▸ VFMEncoder ▸ frame history)`` for ``policy``.
 
     ``backbone=None`` for end-to-end policies, which read the frames themselves.
+    ``keep_pixels`` keeps the camera images in the rollout (for videos).
     """
     enc = policy.encoder
     steps = [InitTracker()]
     if enc.in_key == "features":
         if backbone is None:
             raise ValueError("a policy on features needs the frozen backbone")
-        steps.append(VFMEncoder(backbone, enc.cameras, keep_pixels=False))
+        steps.append(VFMEncoder(backbone, enc.cameras, keep_pixels=keep_pixels))
     steps.append(frame_history([((cam, enc.in_key), 3) for cam in enc.cameras] + [(enc.proprio_key, 1)], enc.history))
     return TransformedEnv(base_env, Compose(*steps))
 
 
-def evaluate_policy(base_env, policy: DiffusionPolicy, backbone: Backbone | None, cfg: EvalConfig) -> dict:
+def evaluate_policy(base_env, policy: DiffusionPolicy, backbone: Backbone | None, cfg: EvalConfig,
+                    *, on_rollout=None) -> dict:
     """Success rate over ``cfg.episodes`` episodes with seeds ``cfg.seed + i``.
 
     An episode counts as a success when the task's success flag is raised at any step
     (success-once, as robomimic and ManiSkill's own baselines evaluate).
+    ``on_rollout(i, rollout, success)`` sees each episode (e.g. to write a video);
+    given one, the rollouts keep their camera images.
     """
-    env = policy_env(base_env, policy, backbone)
+    env = policy_env(base_env, policy, backbone, keep_pixels=on_rollout is not None)
     policy.eval()
     actor = receding_horizon_actor(
         DiffusionChunkActor(policy, num_inference_steps=cfg.num_inference_steps, seed=cfg.seed), execute=cfg.execute
@@ -61,6 +66,8 @@ def evaluate_policy(base_env, policy: DiffusionPolicy, backbone: Backbone | None
         with torch.no_grad():
             rollout = env.rollout(max_steps, actor, break_when_any_done=True)
         success = bool(rollout["next", "success"].any())
+        if on_rollout is not None:
+            on_rollout(i, rollout, success)
         outcomes.append(success)
         lengths.append(rollout.batch_size[0])
         bar.set_postfix(success=f"{sum(outcomes)}/{len(outcomes)}")

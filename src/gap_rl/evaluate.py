@@ -1,0 +1,80 @@
+"""Roll a trained policy out in its task: success rate over seeded episodes.
+
+    python -m gap_rl.evaluate --policy runs/can_gap/policy --task can --episodes 20 \\
+        --out runs/can_gap/eval.json [--videos runs/can_gap/videos --num-videos 3]
+
+Episodes use seeds ``seed, seed + 1, ...`` so two policies meet the same initial
+states. Success is success-once (any step). Videos show both cameras side by side.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--policy", required=True, help="policy folder written by gap_rl.train")
+    p.add_argument("--task", required=True)
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--seed", type=int, default=100_000)
+    p.add_argument("--image-size", type=int, default=84)
+    p.add_argument("--max-episode-steps", type=int, default=None)
+    p.add_argument("--inference-steps", type=int, default=10, help="DDIM steps per action chunk")
+    p.add_argument("--execute", type=int, default=8, help="actions run per chunk before replanning")
+    p.add_argument("--weights", default="meta", help="backbone weights: 'meta' (as recorded), 'pretrained', a path")
+    p.add_argument("--out", help="write the result JSON here")
+    p.add_argument("--videos", help="folder for episode videos (MP4)")
+    p.add_argument("--num-videos", type=int, default=2)
+    args = p.parse_args(argv)
+
+    from gap_rl.atomic import atomic_write_json
+    from gap_rl.envs import make_env
+    from gap_rl.loops.evaluate import EvalConfig, evaluate_policy
+    from gap_rl.models.backbones.factory import backbone_from_config
+    from gap_rl.policy.io import load_policy
+    from gap_rl.viz.predictor import weights_from_meta
+
+    policy, meta = load_policy(args.policy)
+    backbone = None
+    if meta["method"] != "e2e":
+        bb = meta["backbone"]
+        weights = weights_from_meta(bb) if args.weights == "meta" else args.weights
+        backbone = backbone_from_config({"name": bb["name"], "weights": weights, "init_seed": bb.get("init_seed", 0),
+                                         **bb.get("kwargs", {})})
+    on_rollout = None
+    if args.videos:
+        import torch
+
+        from gap_rl.viz.media import save_video
+
+        def on_rollout(i, rollout, success):
+            if i >= args.num_videos:
+                return
+            frames = []
+            for t in range(rollout.batch_size[0]):
+                views = [rollout[t][cam, "pixels"] for cam in meta["cameras"] if (cam, "pixels") in rollout.keys(True)]
+                views = [v[-1] if v.dim() == 4 else v for v in views]  # e2e keeps a frame history
+                frames.append(torch.cat(views, dim=1).numpy())
+            save_video(Path(args.videos) / f"episode{i:03d}_{'success' if success else 'failure'}.mp4", frames)
+
+    env = make_env(args.task, image_size=args.image_size, max_episode_steps=args.max_episode_steps)
+    try:
+        result = evaluate_policy(env, policy, backbone, EvalConfig(
+            episodes=args.episodes, seed=args.seed, image_size=args.image_size, max_episode_steps=args.max_episode_steps,
+            num_inference_steps=args.inference_steps, execute=args.execute), on_rollout=on_rollout)
+    finally:
+        env.close()
+    result["policy"] = str(args.policy)
+    result["backbone_provenance"] = meta["backbone"].get("provenance")
+    if args.out:
+        atomic_write_json(args.out, result)
+    print(json.dumps({k: result[k] for k in ("success_rate", "successes", "episodes")}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,59 @@
+"""GAP pretraining of the per-camera keypoint adapters on a proxy dataset with masks.
+
+    python -m gap_rl.pretrain --data data/lift.hdf5 --out runs/gap_lift \\
+        --backbone vc1 --weights pretrained --steps 10000
+
+Writes ``<out>/adapter`` (see :mod:`gap_rl.models.adapters.io`), a resumable
+checkpoint in ``<out>/train`` (rerun the same command to continue) and CSV logs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from gap_rl.cli_common import add_backbone_args, backbone_config
+from gap_rl.objectives import GAP_TERMS
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", required=True, help="proxy demos (robomimic HDF5 with masks)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--num-demos", type=int, default=None, help="first N demos (default all)")
+    p.add_argument("--entities", nargs="+", default=None, help="mask entities to supervise, in group order")
+    p.add_argument("--terms", nargs="+", default=list(GAP_TERMS), choices=GAP_TERMS)
+    p.add_argument("--steps", type=int, default=10_000)
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--num-keypoints", type=int, default=16)
+    p.add_argument("--hidden", type=int, default=256, help="adapter hidden channels")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cache-dir", default=None, help="feature cache (default ~/.cache/gap_rl/features)")
+    add_backbone_args(p)
+    args = p.parse_args(argv)
+
+    from torchrl.record.loggers.csv import CSVLogger
+
+    from gap_rl.loops.datasets import default_cache_dir, demos_with_features, mask_entities, select_entities
+    from gap_rl.loops.pretrain import PretrainConfig, pretrain_gap
+    from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
+
+    bb_cfg = backbone_config(args)
+    backbone = backbone_from_config(bb_cfg)
+    episodes = demos_with_features(args.data, backbone, args.cache_dir or default_cache_dir(), num_demos=args.num_demos)
+    entities = select_entities(episodes, mask_entities(args.data), args.entities)
+    cfg = PretrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, terms=tuple(args.terms),
+                         num_keypoints=args.num_keypoints, hidden_channels=args.hidden, seed=args.seed)
+    logger = CSVLogger("pretrain", log_dir=args.out)
+    summary = pretrain_gap(episodes, entities, args.out, cfg, backbone_meta=backbone_meta(bb_cfg, backbone),
+                           logger=logger)
+    report = {k: summary[k] for k in ("keypoints_before", "keypoints_after") if k in summary}
+    print(json.dumps({"adapter": f"{args.out}/adapter", "backbone_pretrained": backbone.provenance["pretrained"],
+                      **report}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,96 @@
+"""Few-demo Diffusion Policy training with a frozen backbone (or end to end).
+
+    python -m gap_rl.train --data data/can.hdf5 --num-demos 30 --method gap \\
+        --adapter runs/gap_lift/adapter --out runs/can_gap --steps 3000
+
+For ``gap`` / ``policy_pretrain`` the backbone is the one the adapter checkpoint
+records. Writes ``<out>/policy`` (see :mod:`gap_rl.policy.io`), a resumable checkpoint
+in ``<out>/train`` (rerun to continue) and CSV logs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from gap_rl.cli_common import add_backbone_args, backbone_config
+from gap_rl.methods import INIT_FROM_PRETRAINED, METHODS
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", required=True, help="target-task demos (robomimic HDF5)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--num-demos", type=int, required=True)
+    p.add_argument("--method", choices=METHODS, default="gap")
+    p.add_argument("--adapter", help="adapter checkpoint folder (gap, policy_pretrain)")
+    p.add_argument("--steps", type=int, default=3000)
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--lr", type=float, default=3e-4)
+    p.add_argument("--num-keypoints", type=int, default=16)
+    p.add_argument("--hidden", type=int, default=256)
+    p.add_argument("--down-dims", type=int, nargs="+", default=[256, 512, 1024])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cache-dir", default=None)
+    add_backbone_args(p)
+    args = p.parse_args(argv)
+
+    import torch
+    from torchrl.record.loggers.csv import CSVLogger
+
+    from gap_rl.data import read_demos
+    from gap_rl.loops.datasets import CAMERAS, default_cache_dir, demos_with_features
+    from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
+    from gap_rl.methods import build_policy, trainable_parameters
+    from gap_rl.models.adapters.io import load_adapters
+    from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
+    from gap_rl.policy.io import save_policy
+
+    pretrained, adapter_cfg = None, {"num_keypoints": args.num_keypoints, "hidden_channels": args.hidden}
+    bb_cfg = backbone_config(args)
+    if args.method in INIT_FROM_PRETRAINED:
+        if not args.adapter:
+            p.error(f"--method {args.method} needs --adapter")
+        pretrained, meta = load_adapters(args.adapter)
+        recorded = meta["backbone"]
+        bb_cfg = {"name": recorded["name"], "weights": args.weights if args.weights else None,
+                  "init_seed": recorded.get("init_seed", 0), **recorded.get("kwargs", {})}
+        if recorded["provenance"].get("pretrained") and not args.weights:
+            p.error("the adapter was trained on a pretrained backbone: pass the same --weights")
+        adapter_cfg = {"num_keypoints": meta["kwargs"].get("num_keypoints", args.num_keypoints),
+                       "hidden_channels": meta["kwargs"].get("hidden_channels", args.hidden)}
+    if args.method == "e2e":
+        bb_cfg = {**bb_cfg, "frozen": False, "norm": "group"}
+        backbones = {cam: backbone_from_config(bb_cfg) for cam in CAMERAS}
+        reference = backbones[CAMERAS[0]]
+        episodes = read_demos(args.data, num_demos=args.num_demos)
+        channels = reference.out_channels
+    else:
+        backbones = None
+        reference = backbone_from_config(bb_cfg)
+        episodes = demos_with_features(args.data, reference, args.cache_dir or default_cache_dir(),
+                                       num_demos=args.num_demos, masks=False)
+        channels = episodes[0].get((CAMERAS[0], "features")).shape[-3]
+    policy_cfg = {"down_dims": args.down_dims}
+    torch.manual_seed(args.seed)
+    policy = build_policy(args.method, cameras=CAMERAS, channels=channels, proprio_dim=episodes[0]["observation"].shape[-1],
+                          action_dim=episodes[0]["action"].shape[-1], adapter_cfg=adapter_cfg, policy_cfg=policy_cfg,
+                          e2e_backbones=backbones, pretrained_adapters=pretrained)
+    cfg = PolicyTrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed)
+    summary = train_policy(episodes, policy, args.out, cfg, logger=CSVLogger("train", log_dir=args.out))
+    trained = summary["ema_policy"]
+    save_policy(f"{args.out}/policy", trained, {
+        "method": args.method, "cameras": list(CAMERAS), "channels": channels,
+        "proprio_dim": episodes[0]["observation"].shape[-1], "action_dim": episodes[0]["action"].shape[-1],
+        "adapter": adapter_cfg, "policy": policy_cfg, "num_demos": args.num_demos, "seed": args.seed,
+        "data": str(args.data), "backbone": backbone_meta(bb_cfg, reference),
+    })
+    print(json.dumps({"policy": f"{args.out}/policy", "params": trainable_parameters(trained),
+                      "backbone_pretrained": reference.provenance["pretrained"],
+                      "last": summary["fit"]["last"]}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
