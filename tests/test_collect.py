@@ -228,3 +228,30 @@ def test_cli(tmp_path, monkeypatch, capsys):
 def read_env_args(path):
     with h5py.File(path, "r") as f:
         return json.loads(f["data"].attrs["env_args"])
+
+
+def test_garbage_frames_rebuild_the_simulator_and_retry(tmp_path):
+    """A GarbageFrameError rebuilds the env and retries the seed; twice in a row skips it."""
+
+    class GarbageFrameError(RuntimeError):
+        pass
+
+    built = []
+
+    def env_factory(task, *, image_size, masks, max_episode_steps, seed):
+        built.append(FakeEnv(image_size, masks))
+        return built[-1]
+
+    def runner(env, expert, seed):
+        if (seed == 2 and len(built) == 1) or seed == 3:  # the first env goes bad at 2; seed 3 is bad anywhere
+            raise GarbageFrameError("bad frames")
+        td, _ = fake_rollout(env, expert, seed)
+        return td, True
+
+    with pytest.warns(UserWarning, match="seed 3 skipped"):
+        report = collect("fake", 4, tmp_path / "d.hdf5", seed=0, env_factory=env_factory,
+                         expert_factory=lambda task, env: object(), episode_runner=runner,
+                         task_spec=FakeSpec(), progress=False)
+    assert report.complete and report.tries == 5  # seeds 0, 1, 2 (after a rebuild), 3 (skipped), 4
+    assert len(built) == 3 and built[0].closed and built[1].closed
+    assert file_contents(tmp_path / "d.hdf5")[1] == [0, 1, 2, 4]

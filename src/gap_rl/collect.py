@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -180,9 +181,12 @@ def collect(
         if episode_runner is None:
             from gap_rl.envs.experts import run_episode as episode_runner
 
-        env = env_factory(
-            task, image_size=image_size, masks=masks, max_episode_steps=max_episode_steps, seed=seed
-        )
+        def make():
+            return env_factory(
+                task, image_size=image_size, masks=masks, max_episode_steps=max_episode_steps, seed=seed
+            )
+
+        env = make()
         bar = tqdm(
             total=num_demos, initial=have, unit="demo", desc=f"collect {task}",
             disable=not progress, dynamic_ncols=True,
@@ -191,7 +195,24 @@ def collect(
             expert = expert_factory(task, env)
             while len(writer) < num_demos and report.tries < budget:
                 episode_seed = int(seed) + try_index
-                trajectory, success = episode_runner(env, expert, episode_seed)
+                try:
+                    trajectory, success = episode_runner(env, expert, episode_seed)
+                except Exception as err:
+                    if type(err).__name__ != "GarbageFrameError":
+                        raise
+                    # A simulator that rendered implausible frames is rebuilt (fresh GL
+                    # context and model) and the same seed tried again; a seed that fails
+                    # in a fresh simulator too counts as a failed try.
+                    _close(env)
+                    env = make()
+                    expert = expert_factory(task, env)
+                    try:
+                        trajectory, success = episode_runner(env, expert, episode_seed)
+                    except Exception as again:
+                        if type(again).__name__ != "GarbageFrameError":
+                            raise
+                        warnings.warn(f"collect {task}: seed {episode_seed} skipped: {again}", stacklevel=2)
+                        trajectory, success = None, False
                 report.tries += 1
                 if success:
                     writer.append(trajectory, seed=episode_seed, try_index=try_index)
@@ -205,16 +226,20 @@ def collect(
                 )
         finally:
             bar.close()
-            close = getattr(env, "close", None)
-            if callable(close):
-                try:
-                    close()
-                except Exception:  # closing a broken simulator must not hide the real error
-                    pass
+            _close(env)
             report.num_demos = len(writer)
             report.total_tries = try_index
             report.elapsed_s = time.monotonic() - start_time
     return report
+
+
+def _close(env) -> None:
+    close = getattr(env, "close", None)
+    if callable(close):
+        try:
+            close()
+        except Exception:  # closing a broken simulator must not hide the real error
+            pass
 
 
 def _parser() -> argparse.ArgumentParser:
