@@ -91,6 +91,25 @@ def _pixels_to_features(backbone):
     return prepare
 
 
+def _features_as_float(batch):
+    for cam in CAMS:
+        batch.set((cam, "features"), batch.get((cam, "features")).float())
+    return batch
+
+
+def _optimisation_step(buffer, loss, optim, prepare):
+    """One sample -> loss -> backward -> step, as the training loop does it."""
+
+    def step():
+        losses = loss(prepare(buffer.sample()))
+        total = sum(v for k, v in losses.items() if k.startswith("loss_"))
+        optim.zero_grad()
+        total.backward()
+        optim.step()
+
+    return step
+
+
 def bench_gap(args) -> dict:
     backbone = backbone_from_config(CPU_BACKBONE)
     episodes = _episodes(args)
@@ -102,25 +121,11 @@ def bench_gap(args) -> dict:
         loss = GAPLoss(net, cameras=CAMS)
         optim = torch.optim.AdamW(loss.parameters(), lr=1e-3)
         for label, eps, keys, prep in (
-            ("cache", cached, [(c, k) for c in CAMS for k in ("features", "masks")], None),
+            ("cache", cached, [(c, k) for c in CAMS for k in ("features", "masks")], _features_as_float),
             ("no-cache", episodes, [(c, k) for c in CAMS for k in ("pixels", "masks")], _pixels_to_features(backbone)),
         ):
             rb = make_frame_buffer(eps, keys=keys, batch_size=64, seed=0)
-
-            def step():
-                batch = rb.sample()
-                if prep is not None:
-                    batch = prep(batch)
-                else:
-                    for c in CAMS:
-                        batch.set((c, "features"), batch.get((c, "features")).float())
-                losses = loss(batch)
-                total = sum(v for k, v in losses.items() if k.startswith("loss_"))
-                optim.zero_grad()
-                total.backward()
-                optim.step()
-
-            rate = timed(step, n=args.train_steps)
+            rate = timed(_optimisation_step(rb, loss, optim, prep), n=args.train_steps)
             out[f"hidden{hidden}/{label}"] = rate
             print(f"GAP pretraining (hidden {hidden:3d}, batch 64, 2 cams, {label:>8}): {rate:6.1f} steps/s"
                   f"  -> 10k steps in {10_000 / rate / 60:5.1f} min")
@@ -139,24 +144,11 @@ def bench_policy(args) -> dict:
     policy.proprio_normalizer.fit(torch.cat([e["observation"] for e in episodes]))
     loss = DiffusionPolicyLoss(policy)
     optim = torch.optim.AdamW(loss.parameters(), lr=3e-4)
-    for label, eps, key, prep in (("cache", cached, "features", None),
+    for label, eps, key, prep in (("cache", cached, "features", _features_as_float),
                                   ("no-cache", episodes, "pixels", _pixels_to_features(backbone))):
         rb = make_sequence_buffer(eps, keys=[(c, key) for c in CAMS] + ["observation"], batch_size=args.policy_batch,
                                   seed=0)
-
-        def step():
-            batch = rb.sample()
-            if prep is not None:
-                batch = prep(batch)
-            else:
-                for c in CAMS:
-                    batch.set((c, "features"), batch.get((c, "features")).float())
-            total = loss(batch)["loss_diffusion"]
-            optim.zero_grad()
-            total.backward()
-            optim.step()
-
-        rate = timed(step, n=args.train_steps)
+        rate = timed(_optimisation_step(rb, loss, optim, prep), n=args.train_steps)
         out[label] = rate
         print(f"policy training (U-Net 64/128/256, batch {args.policy_batch}, {label:>8}): {rate:6.1f} steps/s")
     return out
