@@ -286,7 +286,9 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     if steps is None:  # an epoch = one pass over the demo frames
         frames = sum(ep.batch_size[0] for ep in episodes)
         steps = int(tr["epochs"]) * -(-frames // int(tr["batch_size"]))
-    summary = train_policy(episodes, policy, run_dir, PolicyTrainConfig(
+    from torchrl.record.loggers.csv import CSVLogger
+
+    summary = train_policy(episodes, policy, run_dir, logger=CSVLogger("train", log_dir=str(run_dir)), cfg=PolicyTrainConfig(
         steps=steps, batch_size=tr["batch_size"], lr=tr["lr"], checkpoint_every=tr["checkpoint_every"],
         ema_decay=tr["ema_decay"], seed=cfg["seed"]))
     timings["train_s"] = time.perf_counter() - t1
