@@ -227,7 +227,13 @@ def _pretrain_policy_artifact(c: dict, demos_path: Path, out: Path, shared_dir: 
 
 
 def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
-    """Train and evaluate one run; returns its metrics (see the module docstring)."""
+    """Train and evaluate one run; returns its metrics (see the module docstring).
+
+    ``keypoint_metrics`` (keypoint methods) are measured on the last training demo of the
+    target task, before fine-tuning (zero-shot for ``gap``) and after.
+    """
+    from torchrl.record.loggers.csv import CSVLogger
+
     from gap_rl.envs import make_env
     from gap_rl.loops.evaluate import EvalConfig, evaluate_policy
     from gap_rl.loops.pretrain import keypoint_quality
@@ -251,7 +257,6 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     if e2e:
         from gap_rl.data import read_demos
 
-        torch.manual_seed(cfg["init_seed"])
         bb_cfg = {**_backbone_cfg(cfg), "frozen": False, "norm": "group"}
         backbones = {cam: backbone_from_config(bb_cfg) for cam in CAMERAS}
         frozen = None
@@ -286,11 +291,9 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     if steps is None:  # an epoch = one pass over the demo frames
         frames = sum(ep.batch_size[0] for ep in episodes)
         steps = int(tr["epochs"]) * -(-frames // int(tr["batch_size"]))
-    from torchrl.record.loggers.csv import CSVLogger
-
-    summary = train_policy(episodes, policy, run_dir, logger=CSVLogger("train", log_dir=str(run_dir)), cfg=PolicyTrainConfig(
-        steps=steps, batch_size=tr["batch_size"], lr=tr["lr"], checkpoint_every=tr["checkpoint_every"],
-        ema_decay=tr["ema_decay"], seed=cfg["seed"]))
+    train_cfg = PolicyTrainConfig(steps=steps, batch_size=tr["batch_size"], lr=tr["lr"],
+                                  checkpoint_every=tr["checkpoint_every"], ema_decay=tr["ema_decay"], seed=cfg["seed"])
+    summary = train_policy(episodes, policy, run_dir, train_cfg, logger=CSVLogger("train", log_dir=str(run_dir)))
     timings["train_s"] = time.perf_counter() - t1
     trained = summary["ema_policy"]
     save_policy(run_dir / "policy", trained, {
