@@ -113,3 +113,14 @@ def test_chunked_actor_in_env_replans_every_8_steps():
     assert rollout["action"].abs().max() <= 1.0
     assert len(calls) == 3  # steps 0, 8, 16
     assert rollout["agentview", "features"].shape == (20, 2, 64, 8, 8)
+
+
+def test_parameter_counts_come_from_the_trained_policy():
+    from gap_rl.loops.ema import EMA
+    from gap_rl.methods import trainable_parameters
+
+    policy = small_policy()
+    counts = trainable_parameters(policy)
+    adapters = sum(p.numel() for p in policy.encoder.parameters())
+    assert counts["trainable"] == counts["total"] > adapters == counts["encoder_trainable"] > 0
+    assert trainable_parameters(EMA(policy).averaged)["trainable"] == 0  # why the EMA copy must not be counted

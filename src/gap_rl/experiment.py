@@ -325,7 +325,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     return {
         "success_rate": evaluation["success_rate"], "successes": evaluation["successes"],
         "episodes": evaluation["episodes"], "evaluation": evaluation,
-        "param_counts": trainable_parameters(trained), "provenance": provenance,
+        "param_counts": trainable_parameters(policy), "provenance": provenance,
         "training": {k: v for k, v in summary["fit"].items()}, "timings": timings,
         **({"keypoint_metrics": keypoints} if keypoints else {}),
     }

@@ -100,7 +100,13 @@ def build_policy(
     )
 
 
-def trainable_parameters(policy: nn.Module) -> dict:
-    total = sum(p.numel() for p in policy.parameters())
-    trainable = sum(p.numel() for p in policy.parameters() if p.requires_grad)
-    return {"trainable": trainable, "total": total}
+def trainable_parameters(policy: DiffusionPolicy) -> dict:
+    """Parameter counts of a policy as trained (not of its EMA copy, which has no grads).
+
+    ``encoder_trainable`` is what the paper compares (E-E backbone + adapter vs. adapter).
+    """
+    def count(module, trainable_only):
+        return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)
+
+    return {"trainable": count(policy, True), "total": count(policy, False),
+            "encoder_trainable": count(policy.encoder, True)}

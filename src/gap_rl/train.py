@@ -86,7 +86,7 @@ def main(argv=None) -> int:
         "adapter": adapter_cfg, "policy": policy_cfg, "num_demos": args.num_demos, "seed": args.seed,
         "data": str(args.data), "backbone": backbone_meta(bb_cfg, reference),
     })
-    print(json.dumps({"policy": f"{args.out}/policy", "params": trainable_parameters(trained),
+    print(json.dumps({"policy": f"{args.out}/policy", "params": trainable_parameters(policy),
                       "backbone_pretrained": reference.provenance["pretrained"],
                       "last": summary["fit"]["last"]}, indent=1))
     return 0
