@@ -80,12 +80,25 @@ class VFMEncoder(Transform):
         return feats.reshape(*lead, *feats.shape[1:]).to(images.device)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        for cam, in_key, out_key in zip(self.cameras, self.in_keys, self.out_keys):
-            if in_key not in next_tensordict.keys(include_nested=True):
-                raise KeyError(f"VFMEncoder: input has no entry {in_key!r}")
-            next_tensordict.set(out_key, self.encode(cam, next_tensordict.get(in_key)))
-            if not self.keep_pixels:
-                next_tensordict.del_(in_key)
+        # cameras served by one (frozen, hence identical) backbone go through it in one
+        # batch: in a rollout that is one forward pass per step instead of one per camera
+        groups: dict[int, list[int]] = {}
+        for i, cam in enumerate(self.cameras):
+            groups.setdefault(id(self.backbones[cam]), []).append(i)
+        for members in groups.values():
+            images = []
+            for i in members:
+                if self.in_keys[i] not in next_tensordict.keys(include_nested=True):
+                    raise KeyError(f"VFMEncoder: input has no entry {self.in_keys[i]!r}")
+                images.append(self._as_float_chw(next_tensordict.get(self.in_keys[i]), self.in_keys[i]))
+            if len({img.shape for img in images}) > 1:  # different sizes: one camera at a time
+                feats = [self.encode(self.cameras[i], img) for i, img in zip(members, images)]
+            else:
+                feats = self.encode(self.cameras[members[0]], torch.stack(images)).unbind(0)
+            for i, feat in zip(members, feats):
+                next_tensordict.set(self.out_keys[i], feat)
+                if not self.keep_pixels:
+                    next_tensordict.del_(self.in_keys[i])
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
