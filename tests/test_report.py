@@ -115,7 +115,7 @@ def test_banner_on_every_table_and_no_paper_when_setting_differs(tmp_path):
     # one banner at the top, one per task table, one on params, one on keypoint metrics
     assert md.count(RANDOM_BANNER) == 1 + 2 + 1 + 1
     assert "· paper" not in md  # weights differ from the paper's setting: no paper numbers
-    assert "| can | GAP (ResNet-18) | 15 | 0.55 (0.05) |" in md and "agentview.on_mask" in md
+    assert "| can | GAP (ResNet-18) | 15 | agentview.on_mask | 0.55 (0.05) |" in md
     csv_text = (root / "report" / "report.csv").read_text()
     assert csv_text.startswith(f"# {RANDOM_BANNER}")
     tex = (root / "report" / "report.tex").read_text()

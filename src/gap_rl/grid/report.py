@@ -337,14 +337,13 @@ def _param_rows(results):
         pc = r.get("param_counts") or (r.get("metrics") or {}).get("param_counts")
         if pc:
             per[base_label(r["config"])].append(
-                (r["config"], pc.get("trainable"), pc.get("total")))
+                (r["config"], pc.get("encoder_trainable"), pc.get("trainable"), pc.get("total")))
     rows = []
     for label, items in per.items():
-        tr = sorted({t for _, t, _ in items if t is not None})
-        to = sorted({t for _, _, t in items if t is not None})
-        rows.append((items[0][0], label, tr, to))
+        counts = [sorted({item[i] for item in items if item[i] is not None}) for i in (1, 2, 3)]
+        rows.append((items[0][0], label, *counts))
     rows.sort(key=lambda x: _row_sort_key(x[0], 0))
-    return [(label, tr, to) for _, label, tr, to in rows]
+    return [row[1:] for row in rows]
 
 
 def _fmt_count(vals) -> str:
@@ -391,8 +390,9 @@ def render_markdown(res: Results, blocks, banner: bool, title: str) -> str:
         out += ["## Trainable parameters", ""]
         if banner:
             out += [f"> **{RANDOM_BANNER}**", ""]
-        out += ["| Method | trainable | total |", "|---|---|---|"]
-        out += [f"| {label} | {_fmt_count(tr)} | {_fmt_count(to)} |" for label, tr, to in params]
+        out += ["| Method | trainable in the encoder (backbone + pooler) | trainable | total |", "|---|---|---|---|"]
+        out += [f"| {label} | {_fmt_count(enc) if enc else '–'} | {_fmt_count(tr)} | {_fmt_count(to)} |"
+                for label, enc, tr, to in params]
         out.append("")
 
     cols, kp = _kp_metrics(res.results)
@@ -400,11 +400,10 @@ def render_markdown(res: Results, blocks, banner: bool, title: str) -> str:
         out += ["## Keypoint metrics, mean (std) over seeds", ""]
         if banner:
             out += [f"> **{RANDOM_BANNER}**", ""]
-        out.append("| Task | Method | N | " + " | ".join(cols) + " |")
-        out.append("|" + "---|" * (3 + len(cols)))
+        out.append("| Task | Method | N | metric | mean (std) |")
+        out.append("|---|---|---|---|---|")
         for t, label, n, cells in kp:
-            vals = [(_ms(cells[c].mean, cells[c].std) if c in cells else "–") for c in cols]
-            out.append(f"| {t} | {label} | {n} | " + " | ".join(vals) + " |")
+            out += [f"| {t} | {label} | {n} | {c} | {_ms(cells[c].mean, cells[c].std)} |" for c in cols if c in cells]
         out.append("")
 
     if res.failed:

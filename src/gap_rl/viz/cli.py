@@ -154,8 +154,9 @@ def _predictor(args, clip):
                                                   chunk_size=args.chunk_size)
     if not predictor.backbone.provenance.get("pretrained", False):
         _announce_random(f"the backbone ({predictor.meta['backbone']['name']})")
-        print("!! A random backbone is drawn afresh on every build (its weights are not in the adapter\n"
-              "!! checkpoint), so these keypoints do not match the ones seen in training.", file=sys.stderr)
+        if "init_seed" not in predictor.meta["backbone"]:
+            print("!! The checkpoint records no init seed for its random backbone, so the one drawn here\n"
+                  "!! differs from training and these keypoints do not match the ones seen there.", file=sys.stderr)
     return predictor
 
 
