@@ -10,7 +10,7 @@ export NUMBA_CACHE_DIR ?= $(HOME)/.cache/gap_rl/numba
 
 .PHONY: setup test test-fast grid clean-setup
 
-setup: $(STAMPS)/system $(STAMPS)/venv
+setup: $(STAMPS)/system $(STAMPS)/venv $(STAMPS)/numba
 
 $(STAMPS)/system: scripts/install_system_packages.sh
 	bash scripts/install_system_packages.sh
@@ -21,6 +21,11 @@ $(STAMPS)/venv: pyproject.toml
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e ".[dev]"
 	@mkdir -p $(STAMPS) && touch $@
+
+# robosuite renders garbage frames while numba compiles its kernels: compile them now.
+$(STAMPS)/numba: $(STAMPS)/venv scripts/warm_numba_cache.py
+	$(PY) scripts/warm_numba_cache.py
+	@touch $@
 
 # The whole suite, slow simulator tests included (what CI runs).
 test: setup
