@@ -208,7 +208,8 @@ def main(argv=None) -> int:
         from gap_rl.atomic import atomic_write_json
 
         atomic_write_json(args.json, {"results": results, "argv": sys.argv[1:], "torch": torch.__version__,
-                                      "threads": torch.get_num_threads()})
+                                      "threads": torch.get_num_threads(),
+                                      "backbone_weights": "random-init (speed does not depend on them)"})
     return 0
 
 

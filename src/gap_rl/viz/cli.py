@@ -194,7 +194,7 @@ def _overlay(args, clip, extra_meta: dict) -> int:
     if report_path is not None:
         report = clip_report(clip, keypoints, entities)
         report["source"] = {**extra_meta, "adapter": str(args.adapter) if args.adapter else "RANDOM",
-                            "frames": len(clip)}
+                            "frames": len(clip), "backbone_provenance": predictor.backbone.provenance}
         _write_json(report_path, report)
         print(f"wrote {report_path}", file=sys.stderr)
     return 0
@@ -264,7 +264,8 @@ def cmd_metrics(args) -> int:
     report = keypoint_report({c: torch.cat(v) for c, v in keypoints.items()},
                              {c: torch.cat(v) for c, v in masks.items()}, entities, torch.tensor(episode_ids))
     report["source"] = {"data": str(args.data), "demos": demos,
-                        "adapter": str(args.adapter) if args.adapter else "RANDOM"}
+                        "adapter": str(args.adapter) if args.adapter else "RANDOM",
+                        "backbone_provenance": predictor.backbone.provenance}
     _write_json(args.out, report)
     print(json.dumps({cam: r["mean"] for cam, r in report["cameras"].items()}, indent=1))
     print(f"wrote {args.out}", file=sys.stderr)
