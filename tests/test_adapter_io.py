@@ -31,3 +31,14 @@ def test_mismatched_description_is_named(tmp_path):
         load_adapters(tmp_path / "missing")
     with pytest.raises(ValueError, match="unknown adapter kind"):
         build_adapter("mlp")
+
+
+def test_written_files_get_the_usual_mode(tmp_path):
+    import os
+
+    from gap_rl.atomic import atomic_write_text
+
+    path = atomic_write_text(tmp_path / "x.txt", "hi")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert (path.stat().st_mode & 0o777) == (0o666 & ~mask)
