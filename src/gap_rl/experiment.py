@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 
 from gap_rl.atomic import atomic_write_json
-from gap_rl.loops.datasets import CAMERAS, demos_with_features, mask_entities, select_entities
+from gap_rl.loops.datasets import CAMERAS, demos_with_features, mask_entities, policy_inputs, select_entities
 from gap_rl.methods import (
     INIT_FROM_PRETRAINED, METHODS, POOLER_KIND, PRETRAINABLE_POOLERS, build_policy, trainable_parameters,
 )
@@ -239,8 +239,8 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     from gap_rl.loops.pretrain import keypoint_quality
     from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
     from gap_rl.models.adapters.io import load_adapters
-    from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
-    from gap_rl.policy.io import save_policy
+    from gap_rl.models.backbones.factory import backbone_meta
+    from gap_rl.policy.io import policy_meta, save_policy
 
     cfg = with_defaults(cfg)
     validate_run(cfg)
@@ -254,21 +254,11 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
 
     target = artifact_path(artifacts[0], shared_dir)
     e2e = cfg["method"] == "e2e"
-    if e2e:
-        from gap_rl.data import read_demos
-
-        bb_cfg = {**_backbone_cfg(cfg), "frozen": False, "norm": "group"}
-        backbones = {cam: backbone_from_config(bb_cfg) for cam in CAMERAS}
-        frozen = None
-        provenance = backbones[CAMERAS[0]].provenance
-        episodes = read_demos(target, num_demos=cfg["num_demos"], with_masks=False)
-        channels = backbones[CAMERAS[0]].out_channels
-    else:
-        backbones = None
-        frozen = backbone_from_config(_backbone_cfg(cfg))
-        provenance = frozen.provenance
-        episodes = demos_with_features(target, frozen, shared_dir / "features", num_demos=cfg["num_demos"])
-        channels = episodes[0].get((CAMERAS[0], "features")).shape[-3]
+    episodes, channels, frozen, backbones, bb_cfg = policy_inputs(
+        cfg["method"], _backbone_cfg(cfg), target, shared_dir / "features", num_demos=cfg["num_demos"],
+        masks=True)  # target demos carry masks: the keypoint metrics use them
+    reference = backbones[CAMERAS[0]] if e2e else frozen
+    provenance = reference.provenance
     pretrained = None
     if cfg["method"] in INIT_FROM_PRETRAINED:
         pretrained, _ = load_adapters(artifact_path(artifacts[-1], shared_dir) / "adapter")
@@ -296,13 +286,9 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     summary = train_policy(episodes, policy, run_dir, train_cfg, logger=CSVLogger("train", log_dir=str(run_dir)))
     timings["train_s"] = time.perf_counter() - t1
     trained = summary["ema_policy"]
-    save_policy(run_dir / "policy", trained, {
-        "method": cfg["method"], "cameras": list(CAMERAS), "channels": channels,
-        "proprio_dim": episodes[0]["observation"].shape[-1], "action_dim": episodes[0]["action"].shape[-1],
-        "adapter": cfg["adapter"], "policy": cfg["policy"], "task": cfg["task"], "num_demos": cfg["num_demos"],
-        "seed": cfg["seed"],
-        "backbone": backbone_meta(bb_cfg if e2e else _backbone_cfg(cfg), backbones[CAMERAS[0]] if e2e else frozen),
-    })
+    save_policy(run_dir / "policy", trained, policy_meta(
+        cfg["method"], CAMERAS, channels, episodes, cfg["adapter"], cfg["policy"], backbone_meta(bb_cfg, reference),
+        task=cfg["task"], num_demos=cfg["num_demos"], seed=cfg["seed"]))
     if "before_finetune" in keypoints:
         keypoints["after_finetune"] = keypoint_quality(trained.encoder.poolers, episodes[-1:], CAMERAS, entities)
 

@@ -39,13 +39,12 @@ def main(argv=None) -> int:
     import torch
     from torchrl.record.loggers.csv import CSVLogger
 
-    from gap_rl.data import read_demos
-    from gap_rl.loops.datasets import CAMERAS, default_cache_dir, demos_with_features
+    from gap_rl.loops.datasets import CAMERAS, default_cache_dir, policy_inputs
     from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
     from gap_rl.methods import build_policy, trainable_parameters
     from gap_rl.models.adapters.io import load_adapters
-    from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
-    from gap_rl.policy.io import save_policy
+    from gap_rl.models.backbones.factory import backbone_meta
+    from gap_rl.policy.io import policy_meta, save_policy
 
     pretrained, adapter_cfg = None, {"num_keypoints": args.num_keypoints, "hidden_channels": args.hidden}
     bb_cfg = backbone_config(args)
@@ -60,18 +59,9 @@ def main(argv=None) -> int:
             p.error("the adapter was trained on a pretrained backbone: pass the same --weights")
         adapter_cfg = {"num_keypoints": meta["kwargs"].get("num_keypoints", args.num_keypoints),
                        "hidden_channels": meta["kwargs"].get("hidden_channels", args.hidden)}
-    if args.method == "e2e":
-        bb_cfg = {**bb_cfg, "frozen": False, "norm": "group"}
-        backbones = {cam: backbone_from_config(bb_cfg) for cam in CAMERAS}
-        reference = backbones[CAMERAS[0]]
-        episodes = read_demos(args.data, num_demos=args.num_demos)
-        channels = reference.out_channels
-    else:
-        backbones = None
-        reference = backbone_from_config(bb_cfg)
-        episodes = demos_with_features(args.data, reference, args.cache_dir or default_cache_dir(),
-                                       num_demos=args.num_demos, masks=False)
-        channels = episodes[0].get((CAMERAS[0], "features")).shape[-3]
+    episodes, channels, frozen, backbones, bb_cfg = policy_inputs(
+        args.method, bb_cfg, args.data, args.cache_dir or default_cache_dir(), num_demos=args.num_demos)
+    reference = frozen if frozen is not None else backbones[CAMERAS[0]]
     policy_cfg = {"down_dims": args.down_dims}
     torch.manual_seed(args.seed)
     policy = build_policy(args.method, cameras=CAMERAS, channels=channels, proprio_dim=episodes[0]["observation"].shape[-1],
@@ -80,12 +70,9 @@ def main(argv=None) -> int:
     cfg = PolicyTrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed)
     summary = train_policy(episodes, policy, args.out, cfg, logger=CSVLogger("train", log_dir=args.out))
     trained = summary["ema_policy"]
-    save_policy(f"{args.out}/policy", trained, {
-        "method": args.method, "cameras": list(CAMERAS), "channels": channels,
-        "proprio_dim": episodes[0]["observation"].shape[-1], "action_dim": episodes[0]["action"].shape[-1],
-        "adapter": adapter_cfg, "policy": policy_cfg, "num_demos": args.num_demos, "seed": args.seed,
-        "data": str(args.data), "backbone": backbone_meta(bb_cfg, reference),
-    })
+    save_policy(f"{args.out}/policy", trained, policy_meta(
+        args.method, CAMERAS, channels, episodes, adapter_cfg, policy_cfg, backbone_meta(bb_cfg, reference),
+        num_demos=args.num_demos, seed=args.seed, data=str(args.data)))
     print(json.dumps({"policy": f"{args.out}/policy", "params": trainable_parameters(policy),
                       "backbone_pretrained": reference.provenance["pretrained"],
                       "last": summary["fit"]["last"]}, indent=1))

@@ -56,3 +56,25 @@ def select_entities(episodes, all_entities: list[str], chosen, cameras: Sequence
         for cam in cameras:
             ep.set((cam, "masks"), ep.get((cam, "masks"))[:, index])
     return list(chosen)
+
+
+def policy_inputs(method: str, backbone_cfg: dict, demos_path, cache_root, *, num_demos: int,
+                  masks: bool = False, cameras: Sequence[str] = CAMERAS):
+    """The target demos as a method trains on them, and the backbones involved.
+
+    Frozen-backbone methods get cached features (and the masks, with ``masks=True``);
+    ``e2e`` gets raw frames and one trainable backbone per camera. Returns ``(episodes, channels, frozen, e2e_backbones, bb_cfg)``
+    where ``frozen`` is the frozen backbone (None for e2e) and ``bb_cfg`` the config the
+    backbones were built from.
+    """
+    from gap_rl.data import read_demos
+    from gap_rl.models.backbones.factory import backbone_from_config
+
+    if method == "e2e":
+        bb_cfg = {**backbone_cfg, "frozen": False, "norm": "group"}
+        backbones = {cam: backbone_from_config(bb_cfg) for cam in cameras}
+        episodes = read_demos(demos_path, num_demos=num_demos, cameras=list(cameras))
+        return episodes, backbones[cameras[0]].out_channels, None, backbones, bb_cfg
+    frozen = backbone_from_config(backbone_cfg)
+    episodes = demos_with_features(demos_path, frozen, cache_root, num_demos=num_demos, masks=masks, cameras=cameras)
+    return episodes, episodes[0].get((cameras[0], "features")).shape[-3], frozen, None, dict(backbone_cfg)

@@ -24,6 +24,14 @@ META_FILE = "policy.json"
 REQUIRED = ("method", "cameras", "channels", "proprio_dim", "action_dim", "adapter", "policy", "backbone")
 
 
+def policy_meta(method: str, cameras, channels: int, episodes, adapter_cfg: dict, policy_cfg: dict,
+                backbone: dict, **extra) -> dict:
+    """The description :func:`load_policy` rebuilds a policy from (dims read off the demos)."""
+    return {"method": method, "cameras": list(cameras), "channels": int(channels),
+            "proprio_dim": int(episodes[0]["observation"].shape[-1]), "action_dim": int(episodes[0]["action"].shape[-1]),
+            "adapter": dict(adapter_cfg), "policy": dict(policy_cfg), "backbone": backbone, **extra}
+
+
 def save_policy(folder: str | Path, policy: DiffusionPolicy, meta: dict) -> Path:
     missing = [k for k in REQUIRED if k not in meta]
     if missing:
