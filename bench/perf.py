@@ -28,6 +28,7 @@ warnings.filterwarnings("ignore", message=".*RANDOMLY INITIALISED.*")
 
 from gap_rl.data import make_frame_buffer, make_sequence_buffer  # noqa: E402
 from gap_rl.data.synthetic import synthetic_episodes  # noqa: E402
+from gap_rl.loops.datasets import features_as_float  # noqa: E402
 from gap_rl.methods import build_policy  # noqa: E402
 from gap_rl.models.adapters import KeypointAdapter  # noqa: E402
 from gap_rl.models.backbones.factory import backbone_from_config  # noqa: E402
@@ -91,12 +92,6 @@ def _pixels_to_features(backbone):
     return prepare
 
 
-def _features_as_float(batch):
-    for cam in CAMS:
-        batch.set((cam, "features"), batch.get((cam, "features")).float())
-    return batch
-
-
 def _optimisation_step(buffer, loss, optim, prepare):
     """One sample -> loss -> backward -> step, as the training loop does it."""
 
@@ -110,10 +105,15 @@ def _optimisation_step(buffer, loss, optim, prepare):
     return step
 
 
-def bench_gap(args) -> dict:
+def _training_data(args):
+    """The CPU backbone, synthetic episodes, and the same episodes with features added."""
     backbone = backbone_from_config(CPU_BACKBONE)
     episodes = _episodes(args)
-    cached = _with_features(episodes, backbone)
+    return backbone, episodes, _with_features(episodes, backbone)
+
+
+def bench_gap(args) -> dict:
+    backbone, episodes, cached = _training_data(args)
     out = {}
     for hidden in args.hidden:
         adapters = {cam: KeypointAdapter(backbone.out_channels, 16, hidden) for cam in CAMS}
@@ -121,7 +121,7 @@ def bench_gap(args) -> dict:
         loss = GAPLoss(net, cameras=CAMS)
         optim = torch.optim.AdamW(loss.parameters(), lr=1e-3)
         for label, eps, keys, prep in (
-            ("cache", cached, [(c, k) for c in CAMS for k in ("features", "masks")], _features_as_float),
+            ("cache", cached, [(c, k) for c in CAMS for k in ("features", "masks")], features_as_float),
             ("no-cache", episodes, [(c, k) for c in CAMS for k in ("pixels", "masks")], _pixels_to_features(backbone)),
         ):
             rb = make_frame_buffer(eps, keys=keys, batch_size=64, seed=0)
@@ -133,9 +133,7 @@ def bench_gap(args) -> dict:
 
 
 def bench_policy(args) -> dict:
-    backbone = backbone_from_config(CPU_BACKBONE)
-    episodes = _episodes(args)
-    cached = _with_features(episodes, backbone)
+    backbone, episodes, cached = _training_data(args)
     out = {}
     policy = build_policy("ss", cameras=CAMS, channels=backbone.out_channels, proprio_dim=9, action_dim=7,
                           adapter_cfg={"num_keypoints": 16, "hidden_channels": 64},
@@ -144,7 +142,7 @@ def bench_policy(args) -> dict:
     policy.proprio_normalizer.fit(torch.cat([e["observation"] for e in episodes]))
     loss = DiffusionPolicyLoss(policy)
     optim = torch.optim.AdamW(loss.parameters(), lr=3e-4)
-    for label, eps, key, prep in (("cache", cached, "features", _features_as_float),
+    for label, eps, key, prep in (("cache", cached, "features", features_as_float),
                                   ("no-cache", episodes, "pixels", _pixels_to_features(backbone))):
         rb = make_sequence_buffer(eps, keys=[(c, key) for c in CAMS] + ["observation"], batch_size=args.policy_batch,
                                   seed=0)

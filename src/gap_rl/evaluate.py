@@ -34,7 +34,7 @@ def main(argv=None) -> int:
     from gap_rl.atomic import atomic_write_json
     from gap_rl.envs import make_env
     from gap_rl.loops.evaluate import EvalConfig, evaluate_policy
-    from gap_rl.models.backbones.factory import backbone_from_config
+    from gap_rl.models.backbones.factory import backbone_from_meta
     from gap_rl.policy.io import load_policy
     from gap_rl.viz.predictor import weights_from_meta
 
@@ -43,8 +43,7 @@ def main(argv=None) -> int:
     if meta["method"] != "e2e":
         bb = meta["backbone"]
         weights = weights_from_meta(bb) if args.weights == "meta" else args.weights
-        backbone = backbone_from_config({"name": bb["name"], "weights": weights, "init_seed": bb.get("init_seed", 0),
-                                         **bb.get("kwargs", {})})
+        backbone = backbone_from_meta(bb, weights)
     on_rollout = None
     if args.videos:
         import torch

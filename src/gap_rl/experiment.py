@@ -94,17 +94,6 @@ def validate_run(cfg: dict) -> None:
     weights = cfg["weights"]
     if weights not in (None, "pretrained") and not Path(weights).is_file():
         raise ValueError(f"run config 'weights': checkpoint file {weights} does not exist")
-    if weights == "pretrained":
-        from gap_rl.models.backbones import ALIASES
-        from gap_rl.models.backbones.resnet import RESNET_VARIANTS
-        from gap_rl.models.backbones.vit import VIT_VARIANTS
-        from gap_rl.models.backbones.weights import weights_dir
-
-        variant = ALIASES.get(cfg["backbone"], cfg["backbone"])
-        official = {**VIT_VARIANTS, **RESNET_VARIANTS}[variant][1]
-        if not (weights_dir() / official.filename).is_file():
-            # not fatal where a download can happen; recorded so a dry run can say so
-            cfg.setdefault("_warnings", []).append(f"weights file {weights_dir() / official.filename} not present")
     if cfg["method"] in INIT_FROM_PRETRAINED:
         proxy = cfg["proxy"]
         if proxy["task"] not in TASKS:

@@ -34,6 +34,13 @@ def demos_with_features(
     return cached_features(episodes, backbone, cameras, cache_root, dataset_fingerprint(demos_path, names))[0]
 
 
+def features_as_float(batch: TensorDict, cameras: Sequence[str] = CAMERAS) -> TensorDict:
+    """Cached features are stored fp16; training runs in fp32."""
+    for cam in cameras:
+        batch.set((cam, "features"), batch.get((cam, "features")).float())
+    return batch
+
+
 def mask_entities(demos_path: str | Path) -> list[str]:
     """Entity names of the file's masks, in mask order."""
     from gap_rl.data import dataset_info

@@ -12,6 +12,7 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 
 from gap_rl.data import make_frame_buffer
 from gap_rl.keypoint_metrics import min_pairwise_distance, on_mask_fraction
+from gap_rl.loops.datasets import features_as_float
 from gap_rl.loops.fit import FitConfig, fit
 from gap_rl.models.adapters import KeypointAdapter
 from gap_rl.models.adapters.io import save_adapters
@@ -36,12 +37,6 @@ class PretrainConfig:
     checkpoint_every: int = 500
     seed: int = 0
     cameras: Sequence[str] = field(default_factory=lambda: ["agentview", "wrist"])
-
-
-def _as_float(batch: TensorDictBase, cameras) -> TensorDictBase:
-    for cam in cameras:
-        batch.set((cam, "features"), batch.get((cam, "features")).float())
-    return batch
 
 
 @torch.no_grad()
@@ -96,7 +91,7 @@ def pretrain_gap(
     fit_cfg = FitConfig(steps=cfg.steps, lr=cfg.lr, checkpoint_every=cfg.checkpoint_every, seed=cfg.seed,
                         log_every=min(50, cfg.steps))
     result = fit(loss, buffer, fit_cfg, Path(out_dir) / "train", logger=logger, desc="gap",
-                 prepare=lambda b: _as_float(b, cameras), stop_after=stop_after)
+                 prepare=lambda b: features_as_float(b, cameras), stop_after=stop_after)
     summary = {"config": asdict(cfg), "fit": {k: v for k, v in result.items() if k != "ema"}}
     if not result["finished"]:
         return summary

@@ -10,6 +10,7 @@ import torch
 from tensordict import TensorDictBase
 
 from gap_rl.data import make_sequence_buffer
+from gap_rl.loops.datasets import features_as_float
 from gap_rl.loops.fit import FitConfig, fit
 from gap_rl.objectives.diffusion import DiffusionPolicyLoss
 from gap_rl.policy import DiffusionPolicy
@@ -25,13 +26,6 @@ class PolicyTrainConfig:
     ema_decay: float = 0.999
     checkpoint_every: int = 500
     seed: int = 0
-
-
-def _float_features(batch: TensorDictBase, cameras, in_key: str) -> TensorDictBase:
-    if in_key == "features":
-        for cam in cameras:
-            batch.set((cam, in_key), batch.get((cam, in_key)).float())
-    return batch
 
 
 def train_policy(
@@ -60,7 +54,7 @@ def train_policy(
         checkpoint_every=cfg.checkpoint_every, ema_decay=cfg.ema_decay, seed=cfg.seed, log_every=min(50, cfg.steps),
     )
     result = fit(loss, buffer, fit_cfg, Path(out_dir) / "train", logger=logger, desc="policy",
-                 prepare=lambda b: _float_features(b, enc.cameras, enc.in_key), stop_after=stop_after)
+                 prepare=(lambda b: features_as_float(b, enc.cameras)) if enc.in_key == "features" else None, stop_after=stop_after)
     summary = {"config": asdict(cfg), "fit": {k: v for k, v in result.items() if k != "ema"}}
     if result["finished"] and result["ema"] is not None:
         summary["ema_policy"] = result["ema"].averaged.policy

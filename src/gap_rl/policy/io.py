@@ -46,7 +46,7 @@ def save_policy(folder: str | Path, policy: DiffusionPolicy, meta: dict) -> Path
 def load_policy(folder: str | Path, *, weights="meta") -> tuple[DiffusionPolicy, dict]:
     """Rebuild a saved policy (and, for ``e2e``, its trainable backbones)."""
     from gap_rl.methods import build_policy
-    from gap_rl.models.backbones.factory import backbone_from_config
+    from gap_rl.models.backbones.factory import backbone_from_meta
 
     folder = Path(folder)
     for name in (META_FILE, WEIGHTS_FILE):
@@ -58,9 +58,8 @@ def load_policy(folder: str | Path, *, weights="meta") -> tuple[DiffusionPolicy,
         raise ValueError(f"{folder / META_FILE} lacks {missing}")
     e2e = None
     if meta["method"] == "e2e":
-        bb = meta["backbone"]
-        cfg = {"name": bb["name"], "weights": None, "init_seed": bb.get("init_seed", 0), **bb.get("kwargs", {})}
-        e2e = {cam: backbone_from_config(cfg) for cam in meta["cameras"]}
+        # trained weights come from the policy file; the build only gives the architecture
+        e2e = {cam: backbone_from_meta(meta["backbone"]) for cam in meta["cameras"]}
     policy = build_policy(
         meta["method"], cameras=meta["cameras"], channels=meta["channels"], proprio_dim=meta["proprio_dim"],
         action_dim=meta["action_dim"], adapter_cfg=meta["adapter"], policy_cfg=meta["policy"], e2e_backbones=e2e,

@@ -71,8 +71,11 @@ class VFMEncoder(Transform):
         return images
 
     def encode(self, camera: str, images: torch.Tensor) -> torch.Tensor:
+        """Features of ``camera``'s images (uint8 HWC or float CHW, any leading dims)."""
+        return self._features(camera, self._as_float_chw(images, (camera, self.in_keys[0][1])))
+
+    def _features(self, camera: str, images: torch.Tensor) -> torch.Tensor:
         net = self.backbones[camera]
-        images = self._as_float_chw(images, (camera, self.in_keys[0][1]))
         lead = images.shape[:-3]
         flat = images.reshape(-1, *images.shape[-3:])
         with torch.no_grad():
@@ -92,9 +95,9 @@ class VFMEncoder(Transform):
                     raise KeyError(f"VFMEncoder: input has no entry {self.in_keys[i]!r}")
                 images.append(self._as_float_chw(next_tensordict.get(self.in_keys[i]), self.in_keys[i]))
             if len({img.shape for img in images}) > 1:  # different sizes: one camera at a time
-                feats = [self.encode(self.cameras[i], img) for i, img in zip(members, images)]
+                feats = [self._features(self.cameras[i], img) for i, img in zip(members, images)]
             else:
-                feats = self.encode(self.cameras[members[0]], torch.stack(images)).unbind(0)
+                feats = self._features(self.cameras[members[0]], torch.stack(images)).unbind(0)
             for i, feat in zip(members, feats):
                 next_tensordict.set(self.out_keys[i], feat)
                 if not self.keep_pixels:

@@ -12,7 +12,7 @@ import torch
 from gap_rl.models.adapters import KeypointAdapter
 from gap_rl.models.adapters.io import load_adapters
 from gap_rl.models.backbones import Backbone, build_backbone
-from gap_rl.models.backbones.factory import backbone_from_config
+from gap_rl.models.backbones.factory import backbone_from_meta
 
 RANDOM_ADAPTER_NOTE = (
     "RANDOM ADAPTER: the keypoint adapter is randomly initialised, not GAP-pretrained; "
@@ -135,10 +135,7 @@ class KeypointPredictor:
         if isinstance(weights, str) and weights == "meta":
             weights = weights_from_meta(backbone_meta)
         # the recorded init seed rebuilds a randomly initialised backbone exactly
-        backbone = backbone_from_config({
-            "name": backbone_meta["name"], "weights": weights, "init_seed": backbone_meta.get("init_seed", 0),
-            **dict(backbone_meta.get("kwargs") or {}),
-        })
+        backbone = backbone_from_meta(backbone_meta, weights)
         expected = adapters[next(iter(adapters))].in_channels
         if backbone.out_channels != expected:
             raise ValueError(

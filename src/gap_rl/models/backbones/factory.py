@@ -27,6 +27,14 @@ def backbone_from_config(cfg: dict) -> Backbone:
     return backbone
 
 
+def backbone_from_meta(meta: dict, weights=None, **overrides) -> Backbone:
+    """Rebuild the backbone a :func:`backbone_meta` record describes (random init exactly,
+    through its init seed); ``weights`` and ``overrides`` replace the recorded choices."""
+    cfg = {"name": meta["name"], "weights": weights, "init_seed": meta.get("init_seed", 0),
+           **dict(meta.get("kwargs") or {}), **overrides}
+    return backbone_from_config(cfg)
+
+
 def backbone_meta(cfg: dict, backbone: Backbone) -> dict:
     """What an adapter checkpoint records to rebuild its backbone (random init included)."""
     kwargs = {k: v for k, v in cfg.items() if k not in ("name", "weights", "init_seed")}
