@@ -115,6 +115,37 @@ def test_chunked_actor_in_env_replans_every_8_steps():
     assert rollout["agentview", "features"].shape == (20, 2, 64, 8, 8)
 
 
+@pytest.mark.usefixtures("quiet_random_init")
+def test_encoding_at_replan_time_gives_the_same_actions_with_fewer_backbone_calls():
+    from gap_rl.loops.evaluate import policy_actor, policy_env
+
+    backbone = build_backbone("resnet18", input_size=32, stages=1)
+    encoder = ObservationEncoder(
+        {cam: KeypointAdapter(64, num_keypoints=4, hidden_channels=8) for cam in CAMS}, history=2, proprio_dim=9
+    )
+    policy = DiffusionPolicy(encoder, action_dim=7, proprio_dim=9, down_dims=(16, 32), step_embed_dim=16).eval()
+    frames_encoded = []
+    backbone.register_forward_hook(lambda mod, args, out: frames_encoded.append(args[0].shape[0]))
+    actions = {}
+    for every_step in (True, False):
+        env = policy_env(TwoCameraEnv(size=32), policy, backbone, encode_every_step=every_step)
+        env.set_seed(0)
+        env.observation_spec  # noqa: B018 (the spec's shape probe is not an encoded frame)
+        frames_encoded.clear()
+        actor = policy_actor(policy, backbone, num_inference_steps=3, seed=0, encode_every_step=every_step)
+        with torch.no_grad():
+            rollout = env.rollout(20, actor, break_when_any_done=False)
+        actions[every_step] = rollout["action"]
+        encoded = sum(frames_encoded)
+        if every_step:
+            assert encoded == 2 * 21  # both cameras, reset + 20 steps
+        else:
+            assert encoded == 2 * 2 * 3  # both cameras x history 2, at steps 0, 8, 16
+            assert ("agentview", "features") not in rollout.keys(True)
+    torch.testing.assert_close(actions[True], actions[False], atol=1e-5, rtol=0)
+    assert actions[True].std() > 0
+
+
 def test_parameter_counts_come_from_the_trained_policy():
     from gap_rl.loops.ema import EMA
     from gap_rl.methods import trainable_parameters

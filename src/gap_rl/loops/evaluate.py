@@ -11,7 +11,7 @@ from tqdm.auto import tqdm
 
 from gap_rl.models.backbones import Backbone
 from gap_rl.policy import DiffusionPolicy
-from gap_rl.policy.actor import DiffusionChunkActor, receding_horizon_actor
+from gap_rl.policy.actor import DiffusionChunkActor, RecedingHorizonActor, receding_horizon_actor
 from gap_rl.transforms import VFMEncoder
 from gap_rl.transforms.history import frame_history
 
@@ -24,23 +24,45 @@ class EvalConfig:
     max_episode_steps: int | None = None
     num_inference_steps: int = 10
     execute: int = 8
+    #: run the backbone in the env on every frame (the plain transform composition)
+    #: rather than in the actor when it replans; both give the same actions
+    encode_every_step: bool = False
 
 
-def policy_env(base_env, policy: DiffusionPolicy, backbone: Backbone | None, *, keep_pixels: bool = False
-               ) -> TransformedEnv:
+def policy_env(base_env, policy: DiffusionPolicy, backbone: Backbone | None, *, keep_pixels: bool = False,
+               encode_every_step: bool = True) -> TransformedEnv:
     """``TransformedEnv(env, InitTracker ▸ VFMEncoder ▸ frame history)`` for ``policy``.
 
     ``backbone=None`` for end-to-end policies, which read the frames themselves.
     ``keep_pixels`` keeps the camera images in the rollout (for videos).
+    ``encode_every_step=False`` leaves the backbone out: the history is kept on the
+    camera images and the actor encodes it (:func:`policy_actor` with the same flag).
     """
     enc = policy.encoder
     steps = [InitTracker()]
+    history_key = enc.in_key
     if enc.in_key == "features":
         if backbone is None:
             raise ValueError("a policy on features needs the frozen backbone")
-        steps.append(VFMEncoder(backbone, enc.cameras, keep_pixels=keep_pixels))
-    steps.append(frame_history([((cam, enc.in_key), 3) for cam in enc.cameras] + [(enc.proprio_key, 1)], enc.history))
+        if encode_every_step:
+            steps.append(VFMEncoder(backbone, enc.cameras, keep_pixels=keep_pixels))
+        else:
+            history_key = "pixels"
+    keys = [((cam, history_key), 3) for cam in enc.cameras] + [(enc.proprio_key, 1)]
+    steps.append(frame_history(keys, enc.history))
     return TransformedEnv(base_env, Compose(*steps))
+
+
+def policy_actor(policy: DiffusionPolicy, backbone: Backbone | None, *, num_inference_steps: int = 10,
+                 execute: int = 8, seed: int | None = None, encode_every_step: bool = True) -> RecedingHorizonActor:
+    """The receding-horizon actor matching :func:`policy_env` with the same ``encode_every_step``."""
+    encoder = None
+    if policy.encoder.in_key == "features" and not encode_every_step:
+        if backbone is None:
+            raise ValueError("a policy on features needs the frozen backbone")
+        encoder = VFMEncoder(backbone, policy.encoder.cameras, out_key=policy.encoder.in_key)
+    chunk_actor = DiffusionChunkActor(policy, num_inference_steps=num_inference_steps, seed=seed, encoder=encoder)
+    return receding_horizon_actor(chunk_actor, execute=execute)
 
 
 def evaluate_policy(base_env, policy: DiffusionPolicy, backbone: Backbone | None, cfg: EvalConfig,
@@ -52,11 +74,11 @@ def evaluate_policy(base_env, policy: DiffusionPolicy, backbone: Backbone | None
     ``on_rollout(i, rollout, success)`` sees each episode (e.g. to write a video);
     given one, the rollouts keep their camera images.
     """
-    env = policy_env(base_env, policy, backbone, keep_pixels=on_rollout is not None)
+    env = policy_env(base_env, policy, backbone, keep_pixels=on_rollout is not None,
+                     encode_every_step=cfg.encode_every_step)
     policy.eval()
-    actor = receding_horizon_actor(
-        DiffusionChunkActor(policy, num_inference_steps=cfg.num_inference_steps, seed=cfg.seed), execute=cfg.execute
-    )
+    actor = policy_actor(policy, backbone, num_inference_steps=cfg.num_inference_steps, execute=cfg.execute,
+                         seed=cfg.seed, encode_every_step=cfg.encode_every_step)
     max_steps = cfg.max_episode_steps or getattr(base_env, "max_episode_steps", 400)
     outcomes, lengths = [], []
     t0 = time.perf_counter()

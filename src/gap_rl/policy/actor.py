@@ -7,6 +7,7 @@ from torchrl.modules.tensordict_module.actors import MultiStepActorWrapper
 
 from gap_rl.policy.model import DiffusionPolicy
 from gap_rl.policy.schedulers import inference_scheduler, training_scheduler
+from gap_rl.transforms import VFMEncoder
 
 
 class DiffusionChunkActor(TensorDictModuleBase):
@@ -16,6 +17,12 @@ class DiffusionChunkActor(TensorDictModuleBase):
     ``[..., history, C, h, w]`` and ``"observation"`` ``[..., history, D]``; an env
     without batch dims is handled). The chunk is ``[..., horizon, A]`` in env units,
     clipped to [-1, 1].
+
+    With ``encoder`` (a frozen :class:`~gap_rl.transforms.VFMEncoder` writing the
+    policy's feature key), the actor reads the camera images' history instead and
+    encodes it itself. Inside :func:`receding_horizon_actor` the backbone then runs only
+    when the actor replans (history 2, replan every 8 steps: 4 images per 8 steps rather
+    than 16 when the env encodes every frame), with the same actions.
     """
 
     def __init__(
@@ -26,13 +33,21 @@ class DiffusionChunkActor(TensorDictModuleBase):
         scheduler: str = "ddim",
         num_train_timesteps: int = 100,
         seed: int | None = None,
+        encoder: VFMEncoder | None = None,
     ):
         super().__init__()
         self.policy = policy
+        self.encoder = encoder
         self.scheduler = inference_scheduler(training_scheduler(num_train_timesteps), scheduler)
         self.num_inference_steps = num_inference_steps
         enc = policy.encoder
-        self.in_keys = [(cam, enc.in_key) for cam in enc.cameras] + [enc.proprio_key]
+        if encoder is None:
+            self.in_keys = [(cam, enc.in_key) for cam in enc.cameras] + [enc.proprio_key]
+        else:
+            wanted = [(cam, enc.in_key) for cam in enc.cameras]
+            if list(encoder.out_keys) != wanted:
+                raise ValueError(f"DiffusionChunkActor: the encoder writes {encoder.out_keys}, the policy reads {wanted}")
+            self.in_keys = list(encoder.in_keys) + [enc.proprio_key]
         self.out_keys = ["action_chunk"]
         self.generator = torch.Generator().manual_seed(seed) if seed is not None else None
 
@@ -51,6 +66,8 @@ class DiffusionChunkActor(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         unbatched = tensordict.batch_dims == 0
         td = tensordict.unsqueeze(0) if unbatched else tensordict.reshape(-1)
+        if self.encoder is not None:  # features go to a shallow copy, not into the caller's data
+            td = self.encoder(td.copy())
         chunk = self.sample(td)
         if unbatched:
             chunk = chunk.squeeze(0)

@@ -65,7 +65,10 @@ class Backbone(nn.Module):
         return feats.reshape(*lead, *feats.shape[1:])
 
     def output_shape(self, height: int, width: int) -> tuple[int, int, int]:
-        """(C, h, w) for input images of the given size."""
-        with torch.no_grad():
-            probe = torch.zeros(1, 3, height, width, device=self.mean.device)
-            return tuple(self(probe).shape[1:])
+        """(C, h, w) for input images of the given size (probed once per size)."""
+        shapes = self.__dict__.setdefault("_output_shapes", {})
+        if (height, width) not in shapes:
+            with torch.no_grad():
+                probe = torch.zeros(1, 3, height, width, device=self.mean.device)
+                shapes[height, width] = tuple(self(probe).shape[1:])
+        return shapes[height, width]
