@@ -153,32 +153,48 @@ def bench_policy(args) -> dict:
 
 
 def bench_eval(args) -> dict:
+    """Env steps/s of the bare env and with the policy, for both ways of running the backbone.
+
+    The runs alternate (bare, per-step, at-replan, bare, ...) so that a machine whose
+    speed drifts affects all three alike; each figure is the median over the repeats.
+    """
+    from statistics import median
+
     from gap_rl.envs import make_env
-    from gap_rl.loops.evaluate import policy_env
-    from gap_rl.policy.actor import DiffusionChunkActor, receding_horizon_actor
+    from gap_rl.loops.evaluate import policy_actor, policy_env
 
     backbone = backbone_from_config(CPU_BACKBONE)
     env = make_env(args.task, image_size=args.image_size)
-    n = args.eval_steps
-    env.set_seed(0)
-    t0 = time.perf_counter()
-    env.rollout(n, break_when_any_done=False)
-    bare = n / (time.perf_counter() - t0)
     policy = build_policy("ss", cameras=CAMS, channels=backbone.out_channels, proprio_dim=9,
                           action_dim=env.action_spec.shape[-1], adapter_cfg={"num_keypoints": 16, "hidden_channels": 64},
                           policy_cfg={"down_dims": (64, 128, 256)}).eval()
-    penv = policy_env(env, policy, backbone)
-    actor = receding_horizon_actor(DiffusionChunkActor(policy, num_inference_steps=10, seed=0), execute=8)
-    penv.set_seed(0)
-    t0 = time.perf_counter()
-    with torch.no_grad():
-        penv.rollout(n, actor, break_when_any_done=False)
-    with_policy = n / (time.perf_counter() - t0)
-    overhead = bare / with_policy - 1
-    print(f"evaluation on {args.task} @{args.image_size}px: bare env {bare:5.1f} steps/s, with policy "
-          f"{with_policy:5.1f} steps/s (policy adds {overhead:+.0%} per env step)")
+    n = args.eval_steps
+    runs = {"bare": (env, None)}
+    for label, every_step in (("encode_every_step", True), ("encode_at_replan", False)):
+        runs[label] = (policy_env(env, policy, backbone, encode_every_step=every_step),
+                       policy_actor(policy, backbone, num_inference_steps=10, execute=8, seed=0,
+                                    encode_every_step=every_step))
+    rates = {label: [] for label in runs}
+    for _ in range(args.eval_repeats):
+        for label, (run_env, actor) in runs.items():
+            run_env.set_seed(0)
+            t0 = time.perf_counter()
+            with torch.no_grad():
+                run_env.rollout(n, actor, break_when_any_done=False)
+            rates[label].append(n / (time.perf_counter() - t0))
     env.close()
-    return {"bare_env_steps_per_s": bare, "policy_env_steps_per_s": with_policy, "policy_overhead": overhead}
+    bare = median(rates["bare"])
+    out = {"bare_env_steps_per_s": bare, "repeats": args.eval_repeats, "steps": n}
+    print(f"evaluation on {args.task} @{args.image_size}px, median of {args.eval_repeats} x {n} steps: "
+          f"bare env {bare:5.1f} steps/s")
+    for label in ("encode_every_step", "encode_at_replan"):
+        rate = median(rates[label])
+        overhead = bare / rate - 1
+        out[label] = {"policy_env_steps_per_s": rate, "policy_overhead": overhead}
+        print(f"  with policy, backbone {label.replace('_', ' ')[7:]:>10}: {rate:5.1f} steps/s "
+              f"(policy adds {overhead:+.0%} per env step)")
+    out["policy_overhead"] = out["encode_at_replan"]["policy_overhead"]  # what `gap_rl.evaluate` runs
+    return out
 
 
 STAGES = {"backbones": bench_backbones, "gap": bench_gap, "policy": bench_policy, "eval": bench_eval}
@@ -197,6 +213,7 @@ def main(argv=None) -> int:
     p.add_argument("--length", type=int, default=60)
     p.add_argument("--task", default="lift")
     p.add_argument("--eval-steps", type=int, default=80)
+    p.add_argument("--eval-repeats", type=int, default=3)
     p.add_argument("--json", help="also write the figures here")
     args = p.parse_args(argv)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} cores; "

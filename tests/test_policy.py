@@ -32,6 +32,19 @@ def test_unet_shapes_and_bad_horizon():
         unet(torch.randn(3, 10, 7), torch.zeros(3), torch.randn(3, 20))
 
 
+def test_unet_with_modulations_of_several_steps_matches_per_step_calls():
+    from gap_rl.models.unet1d import select_modulations
+
+    unet = ConditionalUnet1D(7, 20, down_dims=(16, 32, 64), step_embed_dim=16).eval()
+    x, cond, steps = torch.randn(3, 16, 7), torch.randn(3, 20), torch.tensor([90, 50, 10])
+    with torch.no_grad():
+        mods = unet.modulations(steps.repeat_interleave(3), cond.repeat(3, 1))
+        for i, t in enumerate(steps):
+            expected = unet(x, t, cond)
+            torch.testing.assert_close(unet(x, t, cond, modulations=select_modulations(mods, i, 3)), expected)
+        assert not torch.allclose(unet(x, steps[0], cond), unet(x, steps[1], cond))
+
+
 def test_normalizer_round_trip_and_constant_dims():
     data = torch.stack([torch.linspace(-3, 5, 50), torch.full((50,), 2.0)], dim=1)
     norm = MinMaxNormalizer(2).fit(data)

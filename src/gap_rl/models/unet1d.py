@@ -42,10 +42,14 @@ class FiLMResidualBlock(nn.Module):
         self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * cout))
         self.skip = nn.Conv1d(cin, cout, 1) if cin != cout else nn.Identity()
 
-    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        h = self.first(x)
+    def modulation(self, cond: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """FiLM (scale, shift), each ``[B, cout, 1]``, from the conditioning ``[B, cond_dim]``."""
         scale, shift = self.film(cond).unsqueeze(-1).chunk(2, dim=1)
-        h = self.second(h * scale + shift)
+        return scale, shift
+
+    def forward(self, x: torch.Tensor, modulation: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+        scale, shift = modulation
+        h = self.second(self.first(x) * scale + shift)
         return h + self.skip(x)
 
 
@@ -96,24 +100,51 @@ class ConditionalUnet1D(nn.Module):
             nn.Conv1d(down_dims[0], action_dim, 1),
         )
 
-    def forward(self, sample: torch.Tensor, step: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+    def _film_blocks(self) -> list[FiLMResidualBlock]:
+        """The residual blocks in the order :meth:`forward` runs them."""
+        blocks = [blk for level in self.down for blk in level[:2]]
+        blocks += list(self.mid)
+        return blocks + [blk for level in self.up for blk in level[:2]]
+
+    def modulations(self, step: torch.Tensor, cond: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Every block's FiLM (scale, shift) for diffusion steps ``[B]`` and conditioning ``[B, C]``.
+
+        They depend on the step and the observation only, so a sampler can compute them
+        for all its denoising steps in one batched pass (see :func:`select_modulations`)
+        instead of once per step: that pass reads the FiLM weights once.
+        """
+        film = torch.cat((self.step_embedding(step), cond), dim=-1)
+        return [blk.modulation(film) for blk in self._film_blocks()]
+
+    def forward(self, sample: torch.Tensor, step: torch.Tensor, cond: torch.Tensor,
+                modulations: list[tuple[torch.Tensor, torch.Tensor]] | None = None) -> torch.Tensor:
+        """Noise estimate; ``modulations`` (from :meth:`modulations`) replaces ``step``/``cond`` if given."""
         if sample.dim() != 3 or sample.shape[-1] != self.action_dim:
             raise ValueError(f"expected noisy actions [B, T, {self.action_dim}], got {tuple(sample.shape)}")
         horizon = sample.shape[1]
         if horizon % (2 ** (self.levels - 1)):
             raise ValueError(f"horizon {horizon} must be divisible by {2 ** (self.levels - 1)}")
-        if step.dim() == 0:
-            step = step.expand(sample.shape[0])
-        film = torch.cat((self.step_embedding(step), cond), dim=-1)
+        if modulations is None:
+            if step.dim() == 0:
+                step = step.expand(sample.shape[0])
+            modulations = self.modulations(step, cond)
+        mods = iter(modulations)
         x = sample.transpose(1, 2)
         skips = []
         for block_a, block_b, downsample in self.down:
-            x = block_b(block_a(x, film), film)
+            x = block_b(block_a(x, next(mods)), next(mods))
             skips.append(x)
             x = downsample(x)
         for block in self.mid:
-            x = block(x, film)
+            x = block(x, next(mods))
         for block_a, block_b, upsample in self.up:
             x = torch.cat((x, skips.pop()), dim=1)
-            x = upsample(block_b(block_a(x, film), film))
+            x = upsample(block_b(block_a(x, next(mods)), next(mods)))
         return self.head(x).transpose(1, 2)
+
+
+def select_modulations(modulations: list[tuple[torch.Tensor, torch.Tensor]], index: int, batch: int
+                       ) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """The ``index``-th block of ``batch`` rows of modulations computed for several steps at once."""
+    rows = slice(index * batch, (index + 1) * batch)
+    return [(scale[rows], shift[rows]) for scale, shift in modulations]

@@ -5,6 +5,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.modules.tensordict_module.actors import MultiStepActorWrapper
 
+from gap_rl.models.unet1d import select_modulations
 from gap_rl.policy.model import DiffusionPolicy
 from gap_rl.policy.schedulers import inference_scheduler, training_scheduler
 from gap_rl.transforms import VFMEncoder
@@ -58,8 +59,12 @@ class DiffusionChunkActor(TensorDictModuleBase):
         shape = (batch, self.policy.horizon, self.policy.action_dim)
         x = torch.randn(shape, generator=self.generator).to(cond.device)
         self.scheduler.set_timesteps(self.num_inference_steps)
-        for t in self.scheduler.timesteps:
-            eps = self.policy.denoise(x, t.expand(batch).to(cond.device), cond)
+        timesteps = self.scheduler.timesteps
+        # FiLM inputs of all denoising steps in one batched pass (row i*batch + b: step i, sample b)
+        unet = self.policy.unet
+        mods = unet.modulations(timesteps.to(cond.device).repeat_interleave(batch), cond.repeat(len(timesteps), 1))
+        for i, t in enumerate(timesteps):
+            eps = unet(x, t, cond, modulations=select_modulations(mods, i, batch))
             x = self.scheduler.step(eps, t, x, generator=self.generator).prev_sample
         return self.policy.action_normalizer.denormalize(x).clamp(-1.0, 1.0)
 
