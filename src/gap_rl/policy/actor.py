@@ -52,8 +52,15 @@ class DiffusionChunkActor(TensorDictModuleBase):
         self.out_keys = ["action_chunk"]
         self.generator = torch.Generator().manual_seed(seed) if seed is not None else None
 
-    @torch.no_grad()
     def sample(self, td: TensorDictBase) -> torch.Tensor:
+        """Action chunk ``[B, horizon, A]`` for observation windows ``td`` with batch ``[B]``."""
+        with torch.inference_mode():
+            if self.encoder is not None:  # features go to a shallow copy, not into the caller's data
+                td = self.encoder(td.copy())
+            chunk = self._denoise_chunk(td)
+        return chunk.clone()  # an ordinary tensor again: inference tensors refuse later in-place use
+
+    def _denoise_chunk(self, td: TensorDictBase) -> torch.Tensor:
         cond = self.policy.condition(td)
         batch = cond.shape[0]
         shape = (batch, self.policy.horizon, self.policy.action_dim)
@@ -71,8 +78,6 @@ class DiffusionChunkActor(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         unbatched = tensordict.batch_dims == 0
         td = tensordict.unsqueeze(0) if unbatched else tensordict.reshape(-1)
-        if self.encoder is not None:  # features go to a shallow copy, not into the caller's data
-            td = self.encoder(td.copy())
         chunk = self.sample(td)
         if unbatched:
             chunk = chunk.squeeze(0)
