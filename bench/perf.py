@@ -152,11 +152,34 @@ def bench_policy(args) -> dict:
     return out
 
 
-def bench_eval(args) -> dict:
-    """Env steps/s of the bare env and with the policy, for both ways of running the backbone.
+class _SimulatorClock:
+    """Accumulates the time spent inside the simulator (the base env's ``_step``/``_reset``)."""
 
-    The runs alternate (bare, per-step, at-replan, bare, ...) so that a machine whose
-    speed drifts affects all three alike; each figure is the median over the repeats.
+    def __init__(self, env):
+        self.seconds = 0.0
+        for name in ("_step", "_reset"):
+            setattr(env, name, self._timed(getattr(env, name)))
+
+    def _timed(self, fn):
+        def timed_call(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.seconds += time.perf_counter() - t0
+        return timed_call
+
+
+def bench_eval(args) -> dict:
+    """What the policy adds to an evaluation env step, for both ways of running the backbone.
+
+    The simulator's cost per step depends on where the arm is (contacts, what the
+    cameras see; measured here from 12 to 50 ms on Lift), and an untrained policy drives
+    the arm anywhere, so the policy's share is measured inside its own rollout: total
+    time minus the time inside the simulator minus the bookkeeping a bare TorchRL
+    rollout has anyway. It is set against a bare env step with random actions, which
+    keep the arm in the workspace as an evaluated policy does. Runs alternate so a
+    drifting machine affects all alike; figures are medians over the repeats.
     """
     from statistics import median
 
@@ -165,34 +188,46 @@ def bench_eval(args) -> dict:
 
     backbone = backbone_from_config(CPU_BACKBONE)
     env = make_env(args.task, image_size=args.image_size)
+    clock = _SimulatorClock(env)
     policy = build_policy("ss", cameras=CAMS, channels=backbone.out_channels, proprio_dim=9,
                           action_dim=env.action_spec.shape[-1], adapter_cfg={"num_keypoints": 16, "hidden_channels": 64},
                           policy_cfg={"down_dims": (64, 128, 256)}).eval()
     n = args.eval_steps
-    runs = {"bare": (env, None)}
-    for label, every_step in (("encode_every_step", True), ("encode_at_replan", False)):
-        runs[label] = (policy_env(env, policy, backbone, encode_every_step=every_step),
-                       policy_actor(policy, backbone, num_inference_steps=10, execute=8, seed=0,
-                                    encode_every_step=every_step))
-    rates = {label: [] for label in runs}
+    labels = ("encode_every_step", "encode_at_replan")
+    per_step = {label: {"total": [], "simulator": []} for label in (*labels, "bare")}
+
+    def timed_rollout(label, run_env, actor):
+        run_env.set_seed(0)
+        clock.seconds = 0.0
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            run_env.rollout(n, actor, break_when_any_done=False)
+        per_step[label]["total"].append((time.perf_counter() - t0) / n)
+        per_step[label]["simulator"].append(clock.seconds / n)
+
     for _ in range(args.eval_repeats):
-        for label, (run_env, actor) in runs.items():
-            run_env.set_seed(0)
-            t0 = time.perf_counter()
-            with torch.no_grad():
-                run_env.rollout(n, actor, break_when_any_done=False)
-            rates[label].append(n / (time.perf_counter() - t0))
+        timed_rollout("bare", env, None)  # random actions
+        for label in labels:
+            every_step = label == "encode_every_step"
+            timed_rollout(label, policy_env(env, policy, backbone, encode_every_step=every_step),
+                          policy_actor(policy, backbone, num_inference_steps=10, execute=8, seed=0,
+                                       encode_every_step=every_step))
     env.close()
-    bare = median(rates["bare"])
-    out = {"bare_env_steps_per_s": bare, "repeats": args.eval_repeats, "steps": n}
-    print(f"evaluation on {args.task} @{args.image_size}px, median of {args.eval_repeats} x {n} steps: "
-          f"bare env {bare:5.1f} steps/s")
-    for label in ("encode_every_step", "encode_at_replan"):
-        rate = median(rates[label])
-        overhead = bare / rate - 1
-        out[label] = {"policy_env_steps_per_s": rate, "policy_overhead": overhead}
-        print(f"  with policy, backbone {label.replace('_', ' ')[7:]:>10}: {rate:5.1f} steps/s "
-              f"(policy adds {overhead:+.0%} per env step)")
+    med = {label: {k: median(v) for k, v in d.items()} for label, d in per_step.items()}
+    bare = med["bare"]["total"]
+    bookkeeping = bare - med["bare"]["simulator"]
+    out = {"repeats": args.eval_repeats, "steps": n, "bare_env_ms_per_step": 1e3 * bare,
+           "bare_env_steps_per_s": 1 / bare, "rollout_bookkeeping_ms_per_step": 1e3 * bookkeeping}
+    print(f"evaluation on {args.task} @{args.image_size}px, median of {args.eval_repeats} x {n} steps: bare env "
+          f"(random actions) {1e3 * bare:.1f} ms/step, of which TorchRL bookkeeping {1e3 * bookkeeping:.1f} ms")
+    for label in labels:
+        total, sim = med[label]["total"], med[label]["simulator"]
+        policy_s = total - sim - bookkeeping
+        out[label] = {"ms_per_step": 1e3 * total, "simulator_ms_per_step": 1e3 * sim,
+                      "policy_ms_per_step": 1e3 * policy_s, "policy_overhead": policy_s / bare}
+        print(f"  backbone {label.replace('_', ' ')[7:]:>10}: policy {1e3 * policy_s:4.1f} ms/step "
+              f"(adds {policy_s / bare:+.0%} to a bare env step; its own rollout spent {1e3 * sim:4.1f} ms/step "
+              "in the simulator)")
     out["policy_overhead"] = out["encode_at_replan"]["policy_overhead"]  # what `gap_rl.evaluate` runs
     return out
 
