@@ -47,8 +47,12 @@ def test_gap_pretraining_puts_groups_on_their_masks():
     after = on_mask_fraction(keypoints, test_masks)
     spacing = min_pairwise_distance(keypoints, 2)
     print(f"on-mask fraction before {before.tolist()} after {after.tolist()}; min pairwise {spacing.tolist()}")
-    # measured: before ~0.1, after 0.88 / 0.93 (see the issue note for why not all land
-    # inside: the spread term fixes the mean distance, so outer keypoints sit on the rim)
+    # measured: before ~0.1, after 0.88 / 0.93. Why not >= 0.9: the spread term fixes only
+    # the mean distance to the centroid (0.8 r on a disc), and trained groups settle with
+    # one or two keypoints near the centre and the rest near 0.9-1.0 r; the misses sit at
+    # 1.00-1.03 r, on the rim, with every loss term ~1e-4. Across ~40 set-ups (backbones,
+    # temperatures, widths, schedules, 128 px scenes, 800 steps) the worst group over
+    # seeds 0-2 stayed at 0.72-0.89 (best seeds 0.99).
     assert (before < 0.3).all(), before
     assert (after >= 0.8).all(), after
     assert (spacing > 0.1).all(), spacing  # groups spread (delta_min 0.15), not collapsed
