@@ -6,7 +6,8 @@
 
 Stages: backbone frames/s encoded; GAP pretraining steps/s and policy training
 steps/s, each with the feature cache (adapter on stored features) and without it
-(backbone run on every batch); evaluation env steps/s with the policy vs the bare env.
+(backbone run on every batch); in evaluation, the policy's ms per env step (backbone
+in the env on every frame, or in the actor when it replans) against a bare env step.
 Training stages use synthetic frames (no simulator); evaluation uses a real task.
 Backbones are randomly initialised here (speed does not depend on the weights).
 """
