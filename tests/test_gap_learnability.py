@@ -21,17 +21,28 @@ def frozen_random_backbone() -> nn.Module:
 
 
 @pytest.mark.slow
-def test_gap_pretraining_puts_groups_on_their_masks():
-    gen = torch.Generator().manual_seed(0)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_gap_pretraining_puts_groups_on_their_masks(seed):
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
     train_images, train_masks = synthetic_scenes(256, gen)
     test_images, test_masks = synthetic_scenes(64, gen)
     backbone = frozen_random_backbone()
     with torch.no_grad():
         train_feats, test_feats = backbone(train_images), backbone(test_images)  # [N, 64, 16, 16]
 
-    adapter = KeypointAdapter(64, num_keypoints=16, hidden_channels=256, learnable_temperature=True)
+    adapter = KeypointAdapter(64, num_keypoints=16, hidden_channels=256, temperature=0.1, learnable_temperature=True)
     loss_fn = GAPLoss()
-    optim = torch.optim.Adam(adapter.parameters(), lr=3e-3)
+    # Decoupled weight decay on the conv weights (not biases/temperature). The loss only
+    # fixes each group's mean distance to the centroid, so rings with one keypoint near
+    # the centre and the rest on the rim cost as little as an even ring inside the disc;
+    # rim keypoints need sharper heatmaps, i.e. larger weights, and the decay picks the
+    # even ring. Without it the worst group stayed at 0.72-0.89 in ~40 set-ups.
+    weights = [p for name, p in adapter.named_parameters() if name.endswith("weight")]
+    others = [p for name, p in adapter.named_parameters() if not name.endswith("weight")]
+    optim = torch.optim.AdamW(
+        [{"params": weights, "weight_decay": 0.5}, {"params": others, "weight_decay": 0.0}], lr=5e-3
+    )
     before = on_mask_fraction(adapter(test_feats).detach(), test_masks)
     for step in range(400):
         idx = torch.randint(0, 256, (32,), generator=gen)
@@ -46,13 +57,8 @@ def test_gap_pretraining_puts_groups_on_their_masks():
         keypoints = adapter(test_feats)
     after = on_mask_fraction(keypoints, test_masks)
     spacing = min_pairwise_distance(keypoints, 2)
-    print(f"on-mask fraction before {before.tolist()} after {after.tolist()}; min pairwise {spacing.tolist()}")
-    # measured: before ~0.1, after 0.88 / 0.93. Why not >= 0.9: the spread term fixes only
-    # the mean distance to the centroid (0.8 r on a disc), and trained groups settle with
-    # one or two keypoints near the centre and the rest near 0.9-1.0 r; the misses sit at
-    # 1.00-1.03 r, on the rim, with every loss term ~1e-4. Across ~40 set-ups (backbones,
-    # temperatures, widths, schedules, 128 px scenes, 800 steps) the worst group over
-    # seeds 0-2 stayed at 0.72-0.89 (best seeds 0.99).
+    print(f"seed {seed}: on-mask fraction before {before.tolist()} after {after.tolist()}; "
+          f"min pairwise {spacing.tolist()}")
     assert (before < 0.3).all(), before
-    assert (after >= 0.8).all(), after
+    assert (after >= 0.9).all(), after
     assert (spacing > 0.1).all(), spacing  # groups spread (delta_min 0.15), not collapsed

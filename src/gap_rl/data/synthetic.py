@@ -5,6 +5,8 @@ Used to check the GAP machinery without a simulator (tests, examples, benchmarks
 
 from __future__ import annotations
 
+import math
+
 import torch
 from tensordict import TensorDict
 
@@ -15,21 +17,22 @@ ENTITIES = ("red_disc", "blue_disc")
 def synthetic_scenes(n: int, generator: torch.Generator, size: int = 64) -> tuple[torch.Tensor, torch.Tensor]:
     """``n`` float images ``[n, 3, size, size]`` in [0, 1] and bool masks ``[n, 2, size, size]``.
 
-    Disc radii are 10-13 px at 64 px (scaled with ``size``), placed apart. The discs are
+    Disc radii are 10-13 px at 64 px (scaled with ``size``); the discs lie inside the
+    image and never touch (their masks never overlap). The discs are
     shaded across their extent, as lighting shades real objects, so local features can
     tell their parts apart; a flat colour would only mark their rims.
     """
     scale = size / 64
-    margin, gap = int(14 * scale), int(24 * scale)
     images = 0.5 + 0.05 * torch.randn(n, 3, size, size, generator=generator)
     masks = torch.zeros(n, 2, size, size, dtype=torch.bool)
     ys, xs = torch.meshgrid(torch.arange(size), torch.arange(size), indexing="ij")
     for i in range(n):
-        while True:
-            cx1, cy1, cx2, cy2 = torch.randint(margin, size - margin, (4,), generator=generator).tolist()
-            if abs(cx1 - cx2) > gap or abs(cy1 - cy2) > gap:
-                break
         r1, r2 = (torch.randint(10, 14, (2,), generator=generator).float() * scale).tolist()
+        while True:  # inside the image, with at least 2 px (at 64 px) between the discs
+            centres = [torch.randint(int(r + 1), int(size - r - 1), (2,), generator=generator).tolist() for r in (r1, r2)]
+            if math.dist(*centres) > r1 + r2 + 2 * scale:
+                break
+        (cx1, cy1), (cx2, cy2) = centres
         for m, (cx, cy, r) in enumerate(((cx1, cy1, r1), (cx2, cy2, r2))):
             inside = (xs - cx) ** 2 + (ys - cy) ** 2 <= r**2
             masks[i, m] = inside
