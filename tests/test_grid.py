@@ -440,7 +440,7 @@ def test_ray_launcher_local_instance(tmp_path):
 # ---------------------------------------------------------------- the shipped grids
 
 
-SHIPPED = {"default": 4, "smoke": 2, "paper": 288, "square_100": 9, "loss_ablation": 21, "proxy_ablation": 72,
+SHIPPED = {"default": 6, "curve": 2, "smoke": 2, "paper": 288, "square_100": 9, "loss_ablation": 21, "proxy_ablation": 72,
            "pretrain_ablation": 15, "backbone_ablation": 78}
 
 

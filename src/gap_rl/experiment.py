@@ -20,6 +20,7 @@ from pathlib import Path
 import torch
 
 from gap_rl.atomic import atomic_write_json
+from gap_rl.filelock import exclusive_lock
 from gap_rl.loops.datasets import CAMERAS, demos_with_features, mask_entities, policy_inputs, select_entities
 from gap_rl.methods import (
     INIT_FROM_PRETRAINED, METHODS, POOLER_KIND, PRETRAINABLE_POOLERS, build_policy, trainable_parameters,
@@ -37,7 +38,8 @@ DEFAULTS = {
               "terms": list(GAP_TERMS), "seed": 0, "policy_steps": 3000},
     "adapter": {"num_keypoints": 16, "hidden_channels": 256},
     "policy": {"down_dims": [256, 512, 1024], "history": 2, "horizon": 16, "execute": 8, "step_embed_dim": 256},
-    "train": {"steps": 3000, "batch_size": 64, "lr": 3e-4, "checkpoint_every": 500, "ema_decay": 0.999},
+    "train": {"steps": 3000, "batch_size": 64, "lr": 3e-4, "checkpoint_every": 500, "ema_decay": 0.999,
+              "snapshot_at": []},
     "eval": {"episodes": 20, "seed": 100_000, "num_inference_steps": 10, "max_episode_steps": None},
 }
 
@@ -151,28 +153,43 @@ def artifact_path(artifact: Artifact, shared_dir: Path) -> Path:
     return Path(shared_dir) / artifact.kind / artifact.key
 
 
+def artifact_complete(artifact: Artifact, shared_dir: Path) -> bool:
+    """Whether ``artifact`` is fully built (read-only check)."""
+    path = artifact_path(artifact, Path(shared_dir))
+    if artifact.kind == "demos":
+        from gap_rl.data import list_demos
+
+        return path.is_file() and len(list_demos(path)) >= artifact.config["num_demos"]
+    return (path / "adapter" / "adapter.json").is_file()
+
+
 def build_artifact(artifact: Artifact, shared_dir: Path) -> Path:
-    """Build (or finish building) ``artifact``; quick when it is already there."""
+    """Build (or finish building) ``artifact``; quick when it is already there.
+
+    Builders of the same artefact take turns (a file lock): the second finds it complete
+    and only reads it. A complete demo file is never reopened for writing.
+    """
     shared_dir = Path(shared_dir)
     path = artifact_path(artifact, shared_dir)
-    if artifact.kind == "demos":
-        from gap_rl.collect import collect
-
+    with exclusive_lock(path, what=f"building {artifact.kind} {artifact.key}"):
+        if artifact_complete(artifact, shared_dir):
+            return path
         c = artifact.config
-        report = collect(c["task"], c["num_demos"], path, seed=c["seed"], image_size=c["image_size"], masks=c["masks"])
-        if not report.complete:
-            raise RuntimeError(f"demo collection for {c['task']} incomplete: {report.summary()}")
-        return path
-    if (path / "adapter" / "adapter.json").is_file():
-        return path
-    c = artifact.config
-    demos_path = next(p for p in (shared_dir / "demos").glob(f"*-{c['demos']}.hdf5"))
-    if artifact.kind == "gap_adapter":
-        _pretrain_gap_artifact(c, demos_path, path, shared_dir)
-    elif artifact.kind == "proxy_policy_adapter":
-        _pretrain_policy_artifact(c, demos_path, path, shared_dir)
-    else:
-        raise ValueError(f"unknown artifact kind {artifact.kind!r}")
+        if artifact.kind == "demos":
+            from gap_rl.collect import collect
+
+            report = collect(c["task"], c["num_demos"], path, seed=c["seed"], image_size=c["image_size"],
+                             masks=c["masks"])
+            if not report.complete:
+                raise RuntimeError(f"demo collection for {c['task']} incomplete: {report.summary()}")
+            return path
+        demos_path = next(p for p in (shared_dir / "demos").glob(f"*-{c['demos']}.hdf5"))
+        if artifact.kind == "gap_adapter":
+            _pretrain_gap_artifact(c, demos_path, path, shared_dir)
+        elif artifact.kind == "proxy_policy_adapter":
+            _pretrain_policy_artifact(c, demos_path, path, shared_dir)
+        else:
+            raise ValueError(f"unknown artifact kind {artifact.kind!r}")
     return path
 
 
@@ -229,7 +246,8 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
     from gap_rl.models.adapters.io import load_adapters
     from gap_rl.models.backbones.factory import backbone_meta
-    from gap_rl.policy.io import policy_meta, save_policy
+    from gap_rl.loops.train_policy import snapshot_path
+    from gap_rl.policy.io import load_policy_weights, policy_meta, save_policy
 
     cfg = with_defaults(cfg)
     validate_run(cfg)
@@ -270,8 +288,10 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     if steps is None:  # an epoch = one pass over the demo frames
         frames = sum(ep.batch_size[0] for ep in episodes)
         steps = int(tr["epochs"]) * -(-frames // int(tr["batch_size"]))
+    snapshot_at = sorted(int(s) for s in tr["snapshot_at"] if int(s) < steps)
     train_cfg = PolicyTrainConfig(steps=steps, batch_size=tr["batch_size"], lr=tr["lr"],
-                                  checkpoint_every=tr["checkpoint_every"], ema_decay=tr["ema_decay"], seed=cfg["seed"])
+                                  checkpoint_every=tr["checkpoint_every"], ema_decay=tr["ema_decay"], seed=cfg["seed"],
+                                  snapshot_at=tuple(snapshot_at))
     summary = train_policy(episodes, policy, run_dir, train_cfg, logger=CSVLogger("train", log_dir=str(run_dir)))
     timings["train_s"] = time.perf_counter() - t1
     trained = summary["ema_policy"]
@@ -281,26 +301,38 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     if "before_finetune" in keypoints:
         keypoints["after_finetune"] = keypoint_quality(trained.encoder.poolers, episodes[-1:], CAMERAS, entities)
 
-    eval_file = run_dir / "eval.json"
-    if eval_file.is_file():
-        evaluation = json.loads(eval_file.read_text())
-    else:
+    ev = cfg["eval"]
+
+    def evaluate_once(policy, eval_file: Path) -> dict:
+        """Evaluate ``policy`` unless ``eval_file`` already holds its result."""
+        if eval_file.is_file():
+            return json.loads(eval_file.read_text())
         t2 = time.perf_counter()
-        ev = cfg["eval"]
         env = make_env(cfg["task"], image_size=cfg["data"]["image_size"], max_episode_steps=ev["max_episode_steps"])
         try:
-            evaluation = evaluate_policy(env, trained, frozen, EvalConfig(
+            result = evaluate_policy(env, policy, frozen, EvalConfig(
                 episodes=ev["episodes"], seed=ev["seed"], num_inference_steps=ev["num_inference_steps"],
                 execute=cfg["policy"]["execute"]))
         finally:
             env.close()
-        evaluation["seconds"] = time.perf_counter() - t2
-        atomic_write_json(eval_file, evaluation)
+        result["seconds"] = time.perf_counter() - t2
+        atomic_write_json(eval_file, result)
+        return result
+
+    evaluation = evaluate_once(trained, run_dir / "eval.json")
+    # the training-steps curve: the same evaluation of the EMA snapshots kept on the way
+    curve = []
+    for step in snapshot_at:
+        snap = load_policy_weights(snapshot_path(run_dir, step), copy.deepcopy(trained))
+        res = evaluate_once(snap, run_dir / f"eval_step_{step:07d}.json")
+        curve.append({"step": step, **{k: res[k] for k in ("successes", "episodes", "success_rate")}})
+    curve.append({"step": steps, **{k: evaluation[k] for k in ("successes", "episodes", "success_rate")}})
     timings["eval_s"] = evaluation.get("seconds")
     return {
         "success_rate": evaluation["success_rate"], "successes": evaluation["successes"],
         "episodes": evaluation["episodes"], "evaluation": evaluation,
         "param_counts": trainable_parameters(policy), "provenance": provenance,
         "training": {k: v for k, v in summary["fit"].items()}, "timings": timings,
+        **({"curve": curve} if snapshot_at else {}),
         **({"keypoint_metrics": keypoints} if keypoints else {}),
     }

@@ -6,7 +6,7 @@ uint8 [T,H,W,3], optional ``(cam, "masks")`` bool [T,M,H,W], ``"observation"`` f
 ``"done"`` bool [T,1].
 """
 
-from ._common import DemoDataError, DemoKeyError
+from ._common import DemoDataError, DemoFileBusyError, DemoKeyError
 from .buffers import (
     EpisodeWindowSampler,
     WindowToChunk,
@@ -25,6 +25,7 @@ __all__ = [
     "DEFAULT_CAMERA_MAP",
     "DEFAULT_MANISKILL_CAMERA_MAP",
     "DemoDataError",
+    "DemoFileBusyError",
     "DemoKeyError",
     "DemoWriter",
     "EpisodeWindowSampler",

@@ -27,6 +27,10 @@ class DemoDataError(ValueError):
         return self.args[0]
 
 
+class DemoFileBusyError(DemoDataError):
+    """Another process holds the file's HDF5 lock (it is being written): not corruption."""
+
+
 class DemoKeyError(DemoDataError, KeyError):
     """A key (group, dataset or demo) the reader needs is absent from the file."""
 

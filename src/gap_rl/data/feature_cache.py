@@ -22,9 +22,11 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tqdm.auto import tqdm
 
+from gap_rl.filelock import exclusive_lock
 from gap_rl.models.backbones import Backbone
 
 PREPROCESS_VERSION = 1  # bump when Backbone.preprocess changes
+FINGERPRINT_VERSION = 2  # 2: content digest instead of path + mtime
 
 
 def cache_key(description: dict) -> str:
@@ -43,13 +45,32 @@ def describe(backbone: Backbone, image_size: int, dataset: dict) -> dict:
         "image_size": image_size,
         "preprocess": PREPROCESS_VERSION,
         "dataset": dataset,
+        "fingerprint": FINGERPRINT_VERSION,
     }
 
 
-def dataset_fingerprint(path: str | Path, demo_names: Sequence[str] | None = None) -> dict:
-    stat = Path(path).stat()
-    return {"path": str(Path(path).resolve()), "size": stat.st_size, "mtime": int(stat.st_mtime),
-            "demos": list(demo_names) if demo_names is not None else None}
+def dataset_fingerprint(path: str | Path, demo_names: Sequence[str]) -> dict:
+    """What identifies the frames of ``demo_names`` in a demo file: their names and lengths
+    and a digest of their content (actions and the first and last image of each camera).
+
+    Neither the path nor the file's mtime is part of it: the same demos elsewhere, or a
+    file reopened without changing these demos, keep their cache entry.
+    """
+    import h5py
+
+    digest = hashlib.sha256()
+    lengths = []
+    with h5py.File(path, "r") as f:
+        for name in demo_names:
+            demo = f["data"][name]
+            actions = demo["actions"][()]
+            lengths.append(int(actions.shape[0]))
+            digest.update(name.encode() + actions.tobytes())
+            for key in sorted(demo["obs"]):
+                if key.endswith("_image"):
+                    images = demo["obs"][key]
+                    digest.update(key.encode() + images[0].tobytes() + images[-1].tobytes())
+    return {"demos": list(demo_names), "lengths": lengths, "content_sha256": digest.hexdigest()}
 
 
 def _encode_all(backbone: Backbone, pixels: torch.Tensor, chunk: int, label: str) -> torch.Tensor:
@@ -84,22 +105,25 @@ def cached_features(
     lengths = [ep.batch_size[0] for ep in episodes]
     if not (folder / "meta.json").is_file():
         Path(cache_root).mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=cache_root))
-        try:
-            feats = {}
-            for cam in cameras:
-                pixels = torch.cat([ep.get((cam, "pixels")) for ep in episodes])
-                feats[cam] = {"features": _encode_all(backbone, pixels, chunk_size, cam)}
-            TensorDict(feats, batch_size=[sum(lengths)]).memmap(tmp / "features")
-            (tmp / "meta.json").write_text(json.dumps(
-                {"description": describe(backbone, image_size, dataset), "lengths": lengths}, indent=1, default=str))
-            try:
-                os.replace(tmp, folder)
-            except OSError:  # another process built the same entry meanwhile
-                if not (folder / "meta.json").is_file():
-                    raise
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
+        # one process encodes, the others wait for its entry instead of encoding too
+        with exclusive_lock(folder, what=f"encoding feature cache {key}"):
+            if not (folder / "meta.json").is_file():
+                tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=cache_root))
+                try:
+                    feats = {}
+                    for cam in cameras:
+                        pixels = torch.cat([ep.get((cam, "pixels")) for ep in episodes])
+                        feats[cam] = {"features": _encode_all(backbone, pixels, chunk_size, cam)}
+                    TensorDict(feats, batch_size=[sum(lengths)]).memmap(tmp / "features")
+                    (tmp / "meta.json").write_text(json.dumps(
+                        {"description": describe(backbone, image_size, dataset), "lengths": lengths}, indent=1, default=str))
+                    try:
+                        os.replace(tmp, folder)
+                    except OSError:  # another process built the same entry meanwhile
+                        if not (folder / "meta.json").is_file():
+                            raise
+                finally:
+                    shutil.rmtree(tmp, ignore_errors=True)
     meta = json.loads((folder / "meta.json").read_text())
     if meta["lengths"] != lengths:
         raise ValueError(f"feature cache {folder} holds episodes of lengths {meta['lengths'][:5]}..., "

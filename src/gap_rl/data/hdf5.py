@@ -51,7 +51,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from ._common import DemoDataError, DemoKeyError, select_names, sort_numbered
+from ._common import DemoDataError, DemoFileBusyError, DemoKeyError, select_names, sort_numbered
 
 __all__ = [
     "DEFAULT_CAMERA_MAP",
@@ -87,6 +87,10 @@ def _open(path, mode: str) -> h5py.File:
     except FileNotFoundError:
         raise
     except OSError as err:  # truncated, not HDF5, locked...
+        if "unable to lock file" in str(err) or getattr(err, "errno", None) in (11, 35):
+            raise DemoFileBusyError(
+                path, f"is open for writing in another process (HDF5 file lock held), cannot open it "
+                f"with mode {mode!r}; wait for that process to finish: {err}") from err
         raise DemoDataError(path, f"cannot open as HDF5 (truncated or corrupt file?): {err}") from err
 
 

@@ -14,6 +14,7 @@ from gap_rl.loops.datasets import features_as_float
 from gap_rl.loops.fit import FitConfig, fit
 from gap_rl.objectives.diffusion import DiffusionPolicyLoss
 from gap_rl.policy import DiffusionPolicy
+from gap_rl.policy.io import save_policy_weights
 
 
 @dataclass
@@ -26,6 +27,14 @@ class PolicyTrainConfig:
     ema_decay: float = 0.999
     checkpoint_every: int = 500
     seed: int = 0
+    snapshot_at: tuple[int, ...] = ()  # EMA policy weights kept at these steps (snapshots/)
+
+
+SNAPSHOT_DIR = "snapshots"
+
+
+def snapshot_path(out_dir: str | Path, step: int) -> Path:
+    return Path(out_dir) / SNAPSHOT_DIR / f"step_{int(step):07d}.safetensors"
 
 
 def train_policy(
@@ -52,9 +61,14 @@ def train_policy(
     fit_cfg = FitConfig(
         steps=cfg.steps, lr=cfg.lr, weight_decay=cfg.weight_decay, warmup_steps=min(cfg.warmup_steps, cfg.steps // 10),
         checkpoint_every=cfg.checkpoint_every, ema_decay=cfg.ema_decay, seed=cfg.seed, log_every=min(50, cfg.steps),
+        snapshot_at=tuple(int(s) for s in cfg.snapshot_at),
     )
+
+    def snapshot(step: int, module) -> None:
+        save_policy_weights(snapshot_path(out_dir, step), module.policy)
+
     result = fit(loss, buffer, fit_cfg, Path(out_dir) / "train", logger=logger, desc="policy",
-                 prepare=(lambda b: features_as_float(b, enc.cameras)) if enc.in_key == "features" else None, stop_after=stop_after)
+                 prepare=(lambda b: features_as_float(b, enc.cameras)) if enc.in_key == "features" else None, stop_after=stop_after, snapshot=snapshot)
     summary = {"config": asdict(cfg), "fit": {k: v for k, v in result.items() if k != "ema"}}
     if result["finished"] and result["ema"] is not None:
         summary["ema_policy"] = result["ema"].averaged.policy

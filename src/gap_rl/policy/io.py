@@ -37,10 +37,24 @@ def save_policy(folder: str | Path, policy: DiffusionPolicy, meta: dict) -> Path
     if missing:
         raise ValueError(f"policy meta lacks {missing}")
     folder = Path(folder)
-    tensors = {k: v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}
-    atomic_write(folder / WEIGHTS_FILE, lambda tmp: save_file(tensors, tmp))
+    save_policy_weights(folder / WEIGHTS_FILE, policy)
     atomic_write_json(folder / META_FILE, meta)
     return folder
+
+
+def save_policy_weights(path: str | Path, policy: DiffusionPolicy) -> Path:
+    """The policy's weights alone (a snapshot of a training run), atomically."""
+    tensors = {k: v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}
+    return atomic_write(Path(path), lambda tmp: save_file(tensors, tmp))
+
+
+def load_policy_weights(path: str | Path, policy: DiffusionPolicy) -> DiffusionPolicy:
+    """Load a :func:`save_policy_weights` file into ``policy`` (same architecture)."""
+    try:
+        policy.load_state_dict(load_file(str(path)), strict=True)
+    except RuntimeError as err:
+        raise ValueError(f"policy weights {path} do not fit this policy: {err}") from err
+    return policy
 
 
 def load_policy(folder: str | Path, *, weights="meta") -> tuple[DiffusionPolicy, dict]:

@@ -1,0 +1,176 @@
+"""The report as Markdown."""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+
+from gap_rl.grid.report.loading import Results
+from gap_rl.grid.report.tables import (
+    RANDOM_BANNER, TASK_NAMES, Cell, _cell_text, _expected_seeds, _flat, _ms, _row_sort_key, backbone_description,
+    base_label, curve_rows, difference_rows, interval_rows, row_label, row_paths,
+)
+
+
+def _md_blocks(blocks, banner, n_seeds) -> list[str]:
+    out = []
+    for b in blocks:
+        has_paper = any(c.paper for r in b.rows for c in r.cells.values())
+        out.append(f"### {TASK_NAMES.get(b.task, b.task)} — success rate, mean (std) over {n_seeds} seed(s)")
+        out.append("")
+        if banner:
+            out += [f"> **{RANDOM_BANNER}**", ""]
+        head = ["Method", *[str(c) for c in b.columns], "Avg"]
+        out.append("| " + " | ".join(head) + " |")
+        out.append("|" + "---|" * len(head))
+        for row in b.rows:
+            cells = []
+            for col in b.columns:
+                ours, paper = _cell_text(row.cells.get(col), n_seeds)
+                if col in row.bold:
+                    ours = f"**{ours}**"
+                cells.append(ours + (f" · paper {paper}" if paper else ""))
+            avg = "–" if row.avg is None else f"{row.avg:.3f}"
+            if "avg" in row.bold:
+                avg = f"**{avg}**"
+            out.append("| " + " | ".join([row.label, *cells, avg]) + " |")
+        out.append("")
+        if has_paper:
+            out.append("`· paper` = the paper's number for the same method and setting (configs/paper_results.yaml).")
+            out.append("")
+    return out
+
+
+def _param_rows(results):
+    per: dict[str, list] = defaultdict(list)
+    for r in results:
+        pc = r.get("param_counts") or (r.get("metrics") or {}).get("param_counts")
+        if pc:
+            per[base_label(r["config"])].append(
+                (r["config"], pc.get("encoder_trainable"), pc.get("trainable"), pc.get("total")))
+    rows = []
+    for label, items in per.items():
+        counts = [sorted({item[i] for item in items if item[i] is not None}) for i in (1, 2, 3)]
+        rows.append((items[0][0], label, *counts))
+    rows.sort(key=lambda x: _row_sort_key(x[0], 0))
+    return [row[1:] for row in rows]
+
+
+def _fmt_count(vals) -> str:
+    if not vals:
+        return "–"
+    f = lambda v: f"{v / 1e6:.2f}M" if v >= 1e5 else f"{v:,}"  # noqa: E731
+    return f(vals[0]) if len(vals) == 1 else f"{f(vals[0])}–{f(vals[-1])}"
+
+
+def _kp_metrics(results):
+    """(columns, rows) with rows (task, label, N, {metric: Cell})."""
+    paths = row_paths(results)
+    groups: dict[tuple, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    cols: list[str] = []
+    for r in results:
+        km = (r.get("metrics") or {}).get("keypoint_metrics")
+        if not isinstance(km, dict):
+            continue
+        cfg = r["config"]
+        key = (cfg["task"], row_label(cfg, paths), cfg["num_demos"])
+        for name, v in _flat(km).items():
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+                if name not in cols:
+                    cols.append(name)
+                groups[key][name].append(float(v))
+    rows = [(t, label, n, {m: Cell(values=v, seeds=[]) for m, v in ms.items()})
+            for (t, label, n), ms in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2]))]
+    return cols, rows
+
+
+def render_markdown(res: Results, blocks, banner: bool, title: str) -> str:
+    n_seeds = _expected_seeds(blocks)
+    out = [f"# {title}", ""]
+    out.append(f"{len(res.results)} finished run(s), {len(res.failed)} failed, {len(res.missing)} not run yet.")
+    if res.stale:
+        out.append(f"{len(res.stale)} result folder(s) from older versions of this grid were ignored.")
+    out.append("")
+    encoders = sorted({backbone_description(r) for r in res.results})
+    if encoders:
+        out += [f"Image encoder: {'; '.join(encoders)}.", ""]
+    if banner:
+        out += [f"> **{RANDOM_BANNER}**", ""]
+    out += _md_blocks(blocks, banner, n_seeds)
+    out += _md_intervals(blocks, banner)
+    out += _md_curve(res.results, banner)
+
+    params = _param_rows(res.results)
+    if params:
+        out += ["## Trainable parameters", ""]
+        if banner:
+            out += [f"> **{RANDOM_BANNER}**", ""]
+        out += ["| Method | trainable in the encoder (backbone + pooler) | trainable | total |", "|---|---|---|---|"]
+        out += [f"| {label} | {_fmt_count(enc) if enc else '–'} | {_fmt_count(tr)} | {_fmt_count(to)} |"
+                for label, enc, tr, to in params]
+        out.append("")
+
+    cols, kp = _kp_metrics(res.results)
+    if kp:
+        out += ["## Keypoint metrics, mean (std) over seeds", ""]
+        if banner:
+            out += [f"> **{RANDOM_BANNER}**", ""]
+        out.append("| Task | Method | N | metric | mean (std) |")
+        out.append("|---|---|---|---|---|")
+        for t, label, n, cells in kp:
+            out += [f"| {t} | {label} | {n} | {c} | {_ms(cells[c].mean, cells[c].std)} |" for c in cols if c in cells]
+        out.append("")
+
+    if res.failed:
+        out += ["## Failed runs", ""]
+        for err in res.failed:
+            msg = str(err.get("error", "")).splitlines()[0][:200] if err.get("error") else ""
+            out.append(f"- `{err.get('run_id')}` (attempts {err.get('attempts', 1)}): {msg}")
+        out.append("")
+    if res.missing:
+        out += ["## Not run yet", ""] + [f"- `{m}`" for m in res.missing] + [""]
+    return "\n".join(out)
+
+
+def _md_intervals(blocks, banner) -> list[str]:
+    rows = interval_rows(blocks)
+    if not rows:
+        return []
+    out = ["## Success with 95% intervals", ""]
+    if banner:
+        out += [f"> **{RANDOM_BANNER}**", ""]
+    out += ["Pooled over seeds and episodes; interval: Wilson score on the pooled episodes; "
+            "std: population std of the per-seed rates.", "",
+            "| Task | N | Method | successes / episodes | seeds | success | 95% interval | std over seeds |",
+            "|---|---|---|---|---|---|---|---|"]
+    out += [f"| {r.task} | {r.num_demos} | {r.label} | {r.successes}/{r.episodes} | {r.seeds} | {r.rate:.3f} | "
+            f"[{r.low:.3f}, {r.high:.3f}] | {r.seed_std:.3f} |" for r in rows]
+    out.append("")
+    diffs = difference_rows(blocks)
+    if diffs:
+        out += ["### Difference to the from-scratch adapter (ss)", "",
+                f"{diffs[0]['method']} ({diffs[0]['draws']:,} draws, 95% percentile interval).", "",
+                "| Task | N | Method − reference | difference | 95% interval | half-width |", "|---|---|---|---|---|---|"]
+        out += [f"| {d['task']} | {d['num_demos']} | {d['label']} − {d['reference']} | {d['difference']:+.3f} | "
+                f"[{d['low']:+.3f}, {d['high']:+.3f}] | ±{(d['high'] - d['low']) / 2:.3f} |" for d in diffs]
+        out.append("")
+    return out
+
+
+def _md_curve(results, banner) -> list[str]:
+    rows = curve_rows(results)
+    if not rows:
+        return []
+    out = ["## Success against training steps", ""]
+    if banner:
+        out += [f"> **{RANDOM_BANNER}**", ""]
+    out += ["EMA snapshots of each run evaluated on the same episodes as its final policy; the last step is the "
+            "final checkpoint. Interval: Wilson 95%.", "",
+            "| Task | N | Method | seed | training steps | samples seen | successes / episodes | success | 95% interval |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for r in sorted(rows, key=lambda r: (r["task"], r["num_demos"], r["label"], str(r["seed"]), r["step"])):
+        seen = f"{r['step'] * r['batch_size']:,}" if r["batch_size"] else "–"
+        out.append(f"| {r['task']} | {r['num_demos']} | {r['label']} | {r['seed']} | {r['step']:,} | {seen} | "
+                   f"{r['successes']}/{r['episodes']} | {r['rate']:.3f} | [{r['low']:.3f}, {r['high']:.3f}] |")
+    out.append("")
+    return out
