@@ -153,6 +153,80 @@ def bench_policy(args) -> dict:
     return out
 
 
+def matmul_peak(n: int = 2048, repeats: int = 10, dtype=torch.float32) -> float:
+    """This machine's achieved FLOP/s on a large square matmul (the practical peak)."""
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+    return 2 * n**3 / (1 / timed(lambda: a @ b, n=repeats, warmup=2))
+
+
+def _policy_step_flops(loss, batch) -> float:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    counter = FlopCounterMode(display=False)
+    with counter:
+        losses = loss(batch)
+        sum(v for k, v in losses.items() if k.startswith("loss_")).backward()
+    loss.zero_grad(set_to_none=True)
+    return float(counter.get_total_flops())
+
+
+def bench_policy_flops(args) -> dict:
+    """The default grid's policy step (cached features, batch ``--policy-batch``) split
+    into input pipeline (sample + cast), forward, backward and optimiser, and its achieved
+    FLOP/s (``torch.utils.flop_counter``) against this machine's fp32 matmul peak."""
+    import statistics
+
+    c, h, w = args.feature_shape
+    g = torch.Generator().manual_seed(0)
+    episodes = [TensorDict({**{(cam, "features"): torch.randn(args.length, c, h, w, generator=g).half() for cam in CAMS},
+                            "observation": torch.randn(args.length, 9, generator=g),
+                            "action": torch.rand(args.length, 7, generator=g) * 2 - 1}, batch_size=[args.length])
+                for _ in range(args.episodes)]
+    policy = build_policy("ss", cameras=CAMS, channels=c, proprio_dim=9, action_dim=7,
+                          adapter_cfg={"num_keypoints": 16, "hidden_channels": 64},
+                          policy_cfg={"down_dims": (64, 128, 256)})
+    policy.action_normalizer.fit(torch.cat([e["action"] for e in episodes]))
+    policy.proprio_normalizer.fit(torch.cat([e["observation"] for e in episodes]))
+    loss = DiffusionPolicyLoss(policy)
+    params = [p for p in loss.parameters() if p.requires_grad]
+    optim = torch.optim.AdamW(params, lr=3e-4, weight_decay=1e-6, fused=True)
+    rb = make_sequence_buffer(episodes, keys=[(cam, "features") for cam in CAMS] + ["observation"],
+                              batch_size=args.policy_batch, seed=0)
+    flops = _policy_step_flops(loss, features_as_float(rb.sample()))
+    parts: dict[str, list[float]] = {"input": [], "forward": [], "backward": [], "optimiser": []}
+    for i in range(args.train_steps + 3):
+        t0 = time.perf_counter()
+        batch = features_as_float(rb.sample())
+        t1 = time.perf_counter()
+        losses = loss(batch)
+        total = sum(v for k, v in losses.items() if k.startswith("loss_"))
+        t2 = time.perf_counter()
+        optim.zero_grad(set_to_none=True)
+        total.backward()
+        t3 = time.perf_counter()
+        torch.nn.utils.clip_grad_norm_(params, 1.0)
+        optim.step()
+        t4 = time.perf_counter()
+        if i >= 3:  # warm-up
+            for k, v in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+                parts[k].append(v)
+    med = {k: statistics.median(v) for k, v in parts.items()}
+    step = sum(med.values())
+    peak = matmul_peak()
+    out = {"flops_per_step": flops, "matmul_peak_flops": peak, "seconds": med, "step_s": step,
+           "steps_per_second": 1 / step, "flops_per_s_fwd_bwd": flops / (med["forward"] + med["backward"]),
+           "flops_per_s_step": flops / step, "input_share": med["input"] / step,
+           "outside_fwd_bwd_share": (med["input"] + med["optimiser"]) / step}
+    print(f"policy step (features {c}x{h}x{w}, adapter h64, U-Net 64/128/256, batch {args.policy_batch}, "
+          f"{torch.get_num_threads()} thread(s)): {flops / 1e9:.2f} GFLOP/step, {1 / step:.2f} steps/s")
+    print("  median s/step: " + ", ".join(f"{k} {1e3 * v:.1f} ms ({v / step:.0%})" for k, v in med.items()))
+    print(f"  achieved {out['flops_per_s_fwd_bwd'] / 1e9:.1f} GFLOP/s in forward+backward, "
+          f"{out['flops_per_s_step'] / 1e9:.1f} GFLOP/s over the whole step; fp32 matmul peak {peak / 1e9:.1f} GFLOP/s "
+          f"-> {out['flops_per_s_fwd_bwd'] / peak:.0%} / {out['flops_per_s_step'] / peak:.0%} of peak; "
+          f"input pipeline {out['input_share']:.0%} of a step")
+    return out
+
+
 class _SimulatorClock:
     """Accumulates the time spent inside the simulator (the base env's ``_step``/``_reset``)."""
 
@@ -233,7 +307,8 @@ def bench_eval(args) -> dict:
     return out
 
 
-STAGES = {"backbones": bench_backbones, "gap": bench_gap, "policy": bench_policy, "eval": bench_eval}
+STAGES = {"backbones": bench_backbones, "gap": bench_gap, "policy": bench_policy, "policy_flops": bench_policy_flops,
+          "eval": bench_eval}
 
 
 def main(argv=None) -> int:
@@ -245,6 +320,8 @@ def main(argv=None) -> int:
     p.add_argument("--train-steps", type=int, default=40)
     p.add_argument("--policy-batch", type=int, default=64)
     p.add_argument("--hidden", type=int, nargs="+", default=[64, 256], help="adapter widths to time")
+    p.add_argument("--feature-shape", type=int, nargs=3, default=[112, 11, 11], metavar=("C", "H", "W"),
+                   help="policy_flops: cached feature map (default: Lite0 stride 16 at 168 px, the default grid)")
     p.add_argument("--episodes", type=int, default=4)
     p.add_argument("--length", type=int, default=60)
     p.add_argument("--task", default="lift")

@@ -23,6 +23,7 @@ from torch import nn
 
 from gap_rl.models.adapters.io import build_adapter
 from gap_rl.models.backbones import Backbone
+from gap_rl.models.backbones.base import images_from_pixels
 from gap_rl.policy import DiffusionPolicy, ObservationEncoder
 
 METHODS = ("e2e", "ss", "afa", "gap", "avgpool", "policy_pretrain")
@@ -43,8 +44,7 @@ class EndToEndEncoder(nn.Module):
         self.flat_dim = pooler.flat_dim
 
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
-        images = pixels.movedim(-1, -3).float() / 255 if pixels.dtype == torch.uint8 else pixels
-        return self.pooler(self.backbone(images))
+        return self.pooler(self.backbone(images_from_pixels(pixels)))
 
 
 def pooler_kwargs(kind: str, channels: int, adapter_cfg: Mapping) -> dict:

@@ -24,6 +24,7 @@ from tqdm.auto import tqdm
 
 from gap_rl.filelock import exclusive_lock
 from gap_rl.models.backbones import Backbone
+from gap_rl.models.backbones.base import images_from_pixels
 
 PREPROCESS_VERSION = 1  # bump when Backbone.preprocess changes
 FINGERPRINT_VERSION = 2  # 2: content digest instead of path + mtime
@@ -77,7 +78,7 @@ def _encode_all(backbone: Backbone, pixels: torch.Tensor, chunk: int, label: str
     out = []
     with torch.no_grad():
         for start in tqdm(range(0, pixels.shape[0], chunk), desc=f"features {label}", unit="chunk", leave=False):
-            batch = pixels[start : start + chunk].permute(0, 3, 1, 2).float().div_(255)
+            batch = images_from_pixels(pixels[start : start + chunk], where=label)
             out.append(backbone(batch).half())
     return torch.cat(out)
 

@@ -8,6 +8,7 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
 from gap_rl.models.backbones import Backbone
+from gap_rl.models.backbones.base import images_from_pixels
 
 
 class VFMEncoder(Transform):
@@ -59,16 +60,7 @@ class VFMEncoder(Transform):
 
     @staticmethod
     def _as_float_chw(images: torch.Tensor, key) -> torch.Tensor:
-        if images.dtype == torch.uint8:
-            if images.shape[-1] != 3:
-                raise ValueError(f"VFMEncoder: uint8 images at {key!r} must be [..., H, W, 3], got {tuple(images.shape)}")
-            return images.movedim(-1, -3).float().div_(255)
-        if not images.is_floating_point() or images.dim() < 3 or images.shape[-3] != 3:
-            raise ValueError(
-                f"VFMEncoder: images at {key!r} must be uint8 [..., H, W, 3] or float [..., 3, H, W], "
-                f"got {images.dtype} {tuple(images.shape)}"
-            )
-        return images
+        return images_from_pixels(images, where=key)
 
     def encode(self, camera: str, images: torch.Tensor) -> torch.Tensor:
         """Features of ``camera``'s images (uint8 HWC or float CHW, any leading dims)."""

@@ -13,6 +13,7 @@ from gap_rl.models.adapters import KeypointAdapter
 from gap_rl.models.adapters.io import load_adapters
 from gap_rl.models.backbones import Backbone, build_backbone
 from gap_rl.models.backbones.factory import backbone_from_meta
+from gap_rl.models.backbones.base import images_from_pixels
 
 RANDOM_ADAPTER_NOTE = (
     "RANDOM ADAPTER: the keypoint adapter is randomly initialised, not GAP-pretrained; "
@@ -193,7 +194,7 @@ class KeypointPredictor:
         outputs = []
         with torch.inference_mode():
             for chunk in frames.split(self.chunk_size):
-                images = chunk.to(self.device).permute(0, 3, 1, 2).float().div_(255)
+                images = images_from_pixels(chunk.to(self.device), where=camera)
                 outputs.append(adapter(self.backbone(images)).float().cpu())
                 if progress is not None:
                     progress.update(len(chunk))

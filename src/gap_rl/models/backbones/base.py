@@ -8,6 +8,23 @@ IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
+def images_from_pixels(pixels: torch.Tensor, *, where: object = "images") -> torch.Tensor:
+    """The one pixel -> backbone-input conversion: uint8 ``[..., H, W, 3]`` (as envs and
+    demo files store frames) becomes float ``[..., 3, H, W]`` in [0, 1]; float images
+    already ``[..., 3, H, W]`` pass through. Every path that feeds a backbone (the env
+    transform, the feature cache, the keypoint predictor, the end-to-end encoder) calls
+    this, so training and evaluation features cannot diverge. ``where`` names the input
+    in errors."""
+    if pixels.dtype == torch.uint8:
+        if pixels.dim() < 3 or pixels.shape[-1] != 3:
+            raise ValueError(f"uint8 images at {where!r} must be [..., H, W, 3], got {tuple(pixels.shape)}")
+        return pixels.movedim(-1, -3).float().div_(255)
+    if not pixels.is_floating_point() or pixels.dim() < 3 or pixels.shape[-3] != 3:
+        raise ValueError(f"images at {where!r} must be uint8 [..., H, W, 3] or float [..., 3, H, W], "
+                         f"got {pixels.dtype} {tuple(pixels.shape)}")
+    return pixels
+
+
 class Backbone(nn.Module):
     """A vision backbone that maps images to a spatial feature map.
 
