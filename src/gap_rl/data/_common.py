@@ -1,4 +1,5 @@
-"""Shared pieces of the demo readers: error types and demo-count selection."""
+"""Shared pieces of the demo readers and writer: error types, demo-count selection and
+the finite-number check."""
 
 from __future__ import annotations
 
@@ -7,7 +8,14 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["DemoDataError", "DemoKeyError", "select_names", "sort_numbered"]
+__all__ = [
+    "DemoDataError",
+    "DemoFileBusyError",
+    "DemoKeyError",
+    "check_finite",
+    "select_names",
+    "sort_numbered",
+]
 
 
 class DemoDataError(ValueError):
@@ -33,6 +41,33 @@ class DemoFileBusyError(DemoDataError):
 
 class DemoKeyError(DemoDataError, KeyError):
     """A key (group, dataset or demo) the reader needs is absent from the file."""
+
+
+def check_finite(array, path, key: str, what: str = "the dataset") -> None:
+    """Refuse NaN or Inf in a float ``array`` [T, ...] with :class:`DemoDataError`.
+
+    The message names ``path``, ``key`` (a dataset path such as
+    ``data/demo_3/actions``, which also names the demo), the first bad index (C order,
+    so the earliest step) and how many entries are bad. Non-float arrays pass.
+    One NaN action would otherwise pass silently into the min-max normaliser and
+    turn every normalised action of the run into NaN.
+    """
+    a = np.asarray(array)
+    if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.complexfloating)):
+        return
+    bad = ~np.isfinite(a)
+    if not bad.any():
+        return
+    first = tuple(int(i) for i in np.argwhere(bad)[0])
+    value = a[first] if first else a[()]
+    kind = "NaN" if np.isnan(value) else ("+Inf" if np.real(value) > 0 else "-Inf")
+    step = f"step {first[0]}, " if first else ""
+    raise DemoDataError(
+        path,
+        f"{what} holds {kind} at index {list(first)} ({step}first of {int(bad.sum())} non-finite "
+        f"value(s) in {a.size}); actions, observations and states must be finite numbers",
+        key=key,
+    )
 
 
 def sort_numbered(names: Sequence[str], prefix: str) -> list[str]:

@@ -296,9 +296,10 @@ class ToolHangExpert(_RobosuiteWaypointExpert):
 
     # Direction (world yaw) of the frame's x axis (from the hook end toward the post,
     # i.e. the way the tool is pushed onto the bar) once the frame stands in the stand.
-    bar_yaw = np.deg2rad(-60.0)
-    frame_grasp_sign = -1.0  # eef x = sign * frame x at the grasp (picks one of the two hand yaws)
+    bar_yaw = np.pi
+    frame_grasp_sign = 1.0  # eef x = sign * frame x at the grasp (picks one of the two hand yaws)
     tool_grasp_sign = -1.0  # eef x = sign * tool y at the grasp
+    handle_side = 1.0  # tool handle (hole -> grip) along handle_side * (up x bar direction)
     hook_lift = 0.006  # hole centre this far above the bar line while threading past the hook
     thread_depth = 0.035  # how far past the bar's end the hole centre goes
 
@@ -486,7 +487,7 @@ class ToolHangExpert(_RobosuiteWaypointExpert):
         return self._servo(self.eef_pos(), np.r_[self.eef_pos()[:2], 1.0], OPEN, hand_target=self.eef_rot())
 
     def _turn_point(self):
-        return np.array([-0.06, -0.12, 1.12])
+        return np.array([-0.08, -0.12, 1.12])
 
     def _p_frame_yaw(self):
         # turn about the vertical so the bar points along bar_yaw (frame still flat)
@@ -547,13 +548,23 @@ class ToolHangExpert(_RobosuiteWaypointExpert):
         return self._hold_here(OPEN)
 
     def _p_frame_retreat(self):
+        # back the open hand out of the frame along its own axis, then up
         if "goal" not in self._mem:
             back = -self.eef_rot().as_matrix()[:, 2]  # against the approach direction
-            self._mem["goal"] = self.eef_pos() + 0.08 * _horizontal(back) + [0, 0, 0.04]
+            self._mem["goal"] = self.eef_pos() + 0.07 * _horizontal(back)
             self._mem["r"] = self.eef_rot()
         goal = self._mem["goal"]
-        if np.linalg.norm(goal - self.eef_pos()) < 0.02 or self.phase_t > 40:
-            return "tool_above"
+        if np.linalg.norm(goal - self.eef_pos()) < 0.015 or self.phase_t > 30:
+            return "frame_clear"
+        return self._servo(self.eef_pos(), goal, OPEN, hand_target=self._mem["r"], max_speed=0.6)
+
+    def _p_frame_clear(self):
+        if "goal" not in self._mem:
+            self._mem["goal"] = self.eef_pos() + [0, 0, 0.08]
+            self._mem["r"] = self.eef_rot()
+        goal = self._mem["goal"]
+        if np.linalg.norm(goal - self.eef_pos()) < 0.02 or self.phase_t > 30:
+            return "tool_prep"
         return self._servo(self.eef_pos(), goal, OPEN, hand_target=self._mem["r"])
 
     # ------------------------------------------------------------- stage 2: tool
@@ -561,10 +572,25 @@ class ToolHangExpert(_RobosuiteWaypointExpert):
         y_t = self.tool_rot().as_matrix()[:, 1]
         return self._down_grasp_rot(self.tool_grasp_sign * y_t)
 
-    def _tool_target_rot(self) -> Rotation:
-        """Tool hanging: hole axis (z) along the bar toward its hook end, handle (x) down."""
+    def _tool_handle_dir(self) -> np.ndarray:
         _, u, up = self.bar()
-        return _frame_of(-up, -u)  # x = down (frame's -up), z = -u (toward the hook end)
+        d = self.handle_side * np.cross(up, u)
+        return d / np.linalg.norm(d)
+
+    def _tool_target_rot(self) -> Rotation:
+        """Tool ready to thread: hole axis (z) along the bar (toward the post), handle (x)
+        level and sideways, so the hand (pointing away from the post) passes beside it."""
+        _, u, _ = self.bar()
+        return _frame_of(self._tool_handle_dir(), u)
+
+    def _p_tool_prep(self):
+        # high over the tool, turn the hand to point down before coming close
+        grip = self.geom_pos(self._tool_grip_g)
+        target = np.r_[grip[:2], max(self.eef_pos()[2], 1.08)]
+        rot = self._tool_grasp_rot()
+        if self._rot_err(rot, self.eef_rot()) < 0.15 or self.phase_t > 80:
+            return "tool_above"
+        return self._servo(self.eef_pos(), target, OPEN, hand_target=rot, max_speed=0.5)
 
     def _p_tool_above(self):
         grip = self.geom_pos(self._tool_grip_g)
@@ -602,14 +628,13 @@ class ToolHangExpert(_RobosuiteWaypointExpert):
     def _tool_stage_point(self):
         hang, u, up = self.bar()
         # hole centre well outside the hook end, a little above the bar
-        return hang - 0.06 * u + 0.04 * up
+        return hang - 0.05 * u + 0.03 * up
 
     def _p_tool_yaw(self):
-        # turn about the vertical so the handle (x) points toward the hook end (-u)
+        # turn about the vertical so the handle (x) points the way it will when threading
         r = self.tool_rot()
         x_t = r.as_matrix()[:, 0]
-        _, u, _ = self.bar()
-        want = -_horizontal(u)
+        want = _horizontal(self._tool_handle_dir())
         dyaw = _wrap_pi(np.arctan2(want[1], want[0]) - np.arctan2(x_t[1], x_t[0]))
         target = _yaw_rotation(dyaw) * r
         if abs(dyaw) < 0.05 or self.phase_t > 80:
@@ -662,7 +687,7 @@ class ToolHangExpert(_RobosuiteWaypointExpert):
     def _p_tool_retreat(self):
         if "goal" not in self._mem:
             back = -self.eef_rot().as_matrix()[:, 2]
-            self._mem["goal"] = self.eef_pos() + 0.10 * back + [0, 0, -0.03]
+            self._mem["goal"] = self.eef_pos() + 0.10 * back
             self._mem["r"] = self.eef_rot()
         goal = self._mem["goal"]
         if np.linalg.norm(goal - self.eef_pos()) < 0.01 or self.phase_t > 60:

@@ -68,16 +68,16 @@ class DiffusionPolicyLoss(LossModule):
         return out
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        missing = [k for k in self.in_keys if k not in tensordict.keys(include_nested=True)]
-        if missing:
-            raise KeyError(f"DiffusionPolicyLoss: the batch has no {missing}; it has "
-                           f"{sorted(map(str, tensordict.keys(include_nested=True, leaves_only=True)))}")
         actions = tensordict.get(self.tensor_keys.action)
         if actions.dim() != 3 or actions.shape[1:] != (self.policy.horizon, self.policy.action_dim):
             raise ValueError(
                 f"DiffusionPolicyLoss: {self.tensor_keys.action!r} must be [B, {self.policy.horizon}, "
                 f"{self.policy.action_dim}], got {tuple(actions.shape)}"
             )
+        missing = [k for k in self.in_keys if k not in tensordict.keys(include_nested=True)]
+        if missing:
+            raise KeyError(f"DiffusionPolicyLoss: the batch has no {missing}; it has "
+                           f"{sorted(map(str, tensordict.keys(include_nested=True, leaves_only=True)))}")
         clean = self.policy.action_normalizer.normalize(actions)
         noise = torch.randn_like(clean)
         steps = torch.randint(

@@ -1,5 +1,5 @@
 import sys
 
-from gap_rl.viz.cli import main
+from gap_rl.cli.viz import main
 
 sys.exit(main())

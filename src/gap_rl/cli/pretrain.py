@@ -1,10 +1,12 @@
 """GAP pretraining of the per-camera keypoint adapters on a proxy dataset with masks.
 
-    python -m gap_rl.pretrain --data data/lift.hdf5 --out runs/gap_lift \\
+    gap-pretrain --data data/lift.hdf5 --out runs/gap_lift \\
         --backbone vc1 --weights pretrained --steps 10000
 
 Writes ``<out>/adapter`` (see :mod:`gap_rl.models.adapters.io`), a resumable
 checkpoint in ``<out>/train`` (rerun the same command to continue) and CSV logs.
+
+(``python -m gap_rl.pretrain`` is the same command.)
 """
 
 from __future__ import annotations
@@ -13,12 +15,13 @@ import argparse
 import json
 import sys
 
-from gap_rl.cli_common import add_backbone_args, backbone_config
+from gap_rl.cli._common import add_backbone_args, backbone_config
 from gap_rl.objectives import GAP_TERMS
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="gap-pretrain", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", required=True, help="proxy demos (robomimic HDF5 with masks)")
     p.add_argument("--out", required=True)
     p.add_argument("--num-demos", type=int, default=None, help="first N demos (default all)")

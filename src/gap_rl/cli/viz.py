@@ -1,4 +1,4 @@
-"""``python -m gap_rl.viz``: keypoint overlays and keypoint metrics from the command line.
+"""``gap-viz`` (or ``python -m gap_rl.viz``): keypoint overlays and keypoint metrics from the command line.
 
 Subcommands::
 
@@ -66,7 +66,7 @@ def _add_window_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m gap_rl.viz", description=__doc__,
+    parser = argparse.ArgumentParser(prog="gap-viz", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
 

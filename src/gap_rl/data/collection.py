@@ -1,27 +1,28 @@
 """Collect scripted-expert demonstrations into a robomimic-layout HDF5 file.
 
-    python -m gap_rl.collect --task can --num-demos 50 --out data/can.hdf5 \\
-        --image-size 84 --masks --seed 0 [--max-tries N]
+>>> from gap_rl.data.collection import collect
+>>> report = collect("can", 50, "data/can.hdf5", image_size=84, masks=True, seed=0)
+>>> print(report.summary())
+
+The command ``gap-collect`` (:mod:`gap_rl.cli.collect`) wraps :func:`collect`.
 
 Only successful episodes are kept. Try ``i`` (counted over the whole life of the file,
 failures included) runs with episode seed ``seed + i``, so a file is a function of
 (task, options, seed, num_demos) alone. The try counter and the base seed are kept in
 the file (``data.attrs["collect_tries"]``, ``data.attrs["collect_seed"]``, per demo
 ``seed`` and ``try_index``), so an interrupted run (Ctrl-C, crash) can be rerun with
-the same command: it appends until the file holds ``num_demos``, running the same
+the same arguments: it appends until the file holds ``num_demos``, running the same
 tries (same seeds) an uninterrupted run would have. A try that was cut off mid-episode
 is redone. The demos are then identical to an uninterrupted run's only if an episode
 is a function of its seed alone, independent of the episodes the env ran before it.
 Files keep the default robomimic camera names (``agentview_image``,
 ``robot0_eye_in_hand_image``) whatever the simulator; the task's own camera names are
 recorded in ``env_args["env_kwargs"]["cameras"]``.
-See :mod:`gap_rl.data.hdf5` for what keeps already-written demos safe.
+See :mod:`gap_rl.data.hdf5_writer` for what keeps already-written demos safe.
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -30,9 +31,9 @@ from typing import Any, Callable, Mapping
 
 from tqdm.auto import tqdm
 
-from gap_rl.data.hdf5 import DemoWriter
+from gap_rl.data.hdf5_writer import DemoWriter
 
-__all__ = ["CollectReport", "collect", "env_args_for", "main"]
+__all__ = ["CollectReport", "collect", "env_args_for"]
 
 
 @dataclass
@@ -129,7 +130,8 @@ def collect(
             Running out is not an error: the report says the file is incomplete.
         env_factory: ``(task, image_size=, masks=, max_episode_steps=, seed=) -> env``;
             default ``gap_rl.envs.make_env``.
-        expert_factory: ``(task, env) -> expert``; default ``gap_rl.envs.experts.make_expert``.
+        expert_factory: ``(task, env) -> expert``; default :func:`gap_rl.envs.make_expert`
+            (an expert given to :func:`gap_rl.envs.register_task`, else the shipped one).
         episode_runner: ``(env, expert, seed) -> (trajectory TensorDict [T], success)``;
             default ``gap_rl.envs.experts.run_episode``.
         task_spec: object with ``sim_id``, ``simulator``, ``cameras``, ``entities``,
@@ -177,7 +179,7 @@ def collect(
         if env_factory is None:
             from gap_rl.envs import make_env as env_factory
         if expert_factory is None:
-            from gap_rl.envs.experts import make_expert as expert_factory
+            from gap_rl.envs import make_expert as expert_factory
         if episode_runner is None:
             from gap_rl.envs.experts import run_episode as episode_runner
 
@@ -240,42 +242,3 @@ def _close(env) -> None:
             close()
         except Exception:  # closing a broken simulator must not hide the real error
             pass
-
-
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m gap_rl.collect",
-        description="Collect successful scripted-expert demos into a robomimic-layout HDF5 file "
-        "(resumable: rerun the same command to continue).",
-    )
-    p.add_argument("--task", required=True, help="task name (gap_rl.envs.TASKS)")
-    p.add_argument("--num-demos", type=int, required=True, help="successful demos the file should hold")
-    p.add_argument("--out", type=Path, required=True, help="output .hdf5 file (appended to if present)")
-    p.add_argument("--image-size", type=int, default=84)
-    p.add_argument("--masks", action="store_true", help="also record per-entity segmentation masks")
-    p.add_argument("--seed", type=int, default=0, help="base seed; try i uses seed + i")
-    p.add_argument("--max-tries", type=int, default=None,
-                   help="episodes this run may try (default 10 x missing demos)")
-    p.add_argument("--max-episode-steps", type=int, default=None)
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return p
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    try:
-        report = collect(
-            args.task, args.num_demos, args.out, seed=args.seed, image_size=args.image_size,
-            masks=args.masks, max_tries=args.max_tries, max_episode_steps=args.max_episode_steps,
-            progress=not args.no_progress,
-        )
-    except KeyboardInterrupt:
-        print(f"\ninterrupted; demos written so far are safe in {args.out}. "
-              f"Rerun the same command to continue.", file=sys.stderr)
-        return 130
-    print(report.summary())
-    return 0 if report.complete else 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())

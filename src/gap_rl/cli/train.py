@@ -1,11 +1,13 @@
 """Few-demo Diffusion Policy training with a frozen backbone (or end to end).
 
-    python -m gap_rl.train --data data/can.hdf5 --num-demos 30 --method gap \\
+    gap-train --data data/can.hdf5 --num-demos 30 --method gap \\
         --adapter runs/gap_lift/adapter --out runs/can_gap --steps 3000
 
 For ``gap`` / ``policy_pretrain`` the backbone is the one the adapter checkpoint
 records. Writes ``<out>/policy`` (see :mod:`gap_rl.policy.io`), a resumable checkpoint
 in ``<out>/train`` (rerun to continue) and CSV logs.
+
+(``python -m gap_rl.train`` is the same command.)
 """
 
 from __future__ import annotations
@@ -14,12 +16,13 @@ import argparse
 import json
 import sys
 
-from gap_rl.cli_common import add_backbone_args, backbone_config
+from gap_rl.cli._common import add_backbone_args, backbone_config
 from gap_rl.methods import INIT_FROM_PRETRAINED, METHODS
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="gap-train", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", required=True, help="target-task demos (robomimic HDF5)")
     p.add_argument("--out", required=True)
     p.add_argument("--num-demos", type=int, required=True)

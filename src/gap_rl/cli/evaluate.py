@@ -1,10 +1,12 @@
 """Roll a trained policy out in its task: success rate over seeded episodes.
 
-    python -m gap_rl.evaluate --policy runs/can_gap/policy --task can --episodes 20 \\
+    gap-evaluate --policy runs/can_gap/policy --task can --episodes 20 \\
         --out runs/can_gap/eval.json [--videos runs/can_gap/videos --num-videos 3]
 
 Episodes use seeds ``seed, seed + 1, ...`` so two policies meet the same initial
 states. Success is success-once (any step). Videos show both cameras side by side.
+
+(``python -m gap_rl.evaluate`` is the same command.)
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ from pathlib import Path
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="gap-evaluate", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--policy", required=True, help="policy folder written by gap_rl.train")
     p.add_argument("--task", required=True)
     p.add_argument("--episodes", type=int, default=20)
