@@ -7,6 +7,7 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from gap_rl.models.unet1d import ConditionalUnet1D
+from gap_rl.transforms.keypoints import apply_adapters
 from gap_rl.policy.normalizer import MinMaxNormalizer
 
 
@@ -38,14 +39,14 @@ class ObservationEncoder(nn.Module):
         self.out_dim = history * per_step
 
     def forward(self, td: TensorDictBase, proprio: torch.Tensor) -> torch.Tensor:
-        parts = []
-        for cam in self.cameras:
-            x = td.get((cam, self.in_key))
+        inputs = [(cam, self.in_key) for cam in self.cameras]
+        for key in inputs:
+            x = td.get(key)
             if x.shape[1] != self.history:
-                raise ValueError(
-                    f"ObservationEncoder: {(cam, self.in_key)!r} has history {x.shape[1]}, expected {self.history}"
-                )
-            parts.append(self.poolers[cam](x).flatten(2))
+                raise ValueError(f"ObservationEncoder: {key!r} has history {x.shape[1]}, expected {self.history}")
+        # the same per-camera step as the env's KeypointEncoder transform, on a shallow copy
+        pooled = apply_adapters(self.poolers, td.select(*inputs), self.in_key, "pooled")
+        parts = [pooled.get((cam, "pooled")).flatten(2) for cam in self.cameras]
         parts.append(proprio)
         return torch.cat(parts, dim=-1).flatten(1)
 

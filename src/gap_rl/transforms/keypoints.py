@@ -1,0 +1,104 @@
+"""The GAP adapter and the two-camera concatenation as TorchRL transforms.
+
+``KeypointEncoder`` runs each camera's adapter on that camera's frozen-backbone
+features; ``CatKeypoints`` joins the cameras' keypoints in a fixed order. With
+:class:`~gap_rl.transforms.VFMEncoder` in front they make the evaluation pipeline an
+ordinary composition::
+
+    TransformedEnv(env, Compose(VFMEncoder(backbone, cams), KeypointEncoder(adapters),
+                                CatKeypoints(cams)))
+
+The policy's :class:`~gap_rl.policy.ObservationEncoder` applies the same adapters with
+the same function (:func:`apply_adapters`) while it trains them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.data import Composite, Unbounded
+from torchrl.envs.transforms import CatTensors, Transform
+
+
+def apply_adapters(adapters: Mapping[str, nn.Module], td: TensorDictBase, in_key: NestedKey,
+                   out_key: NestedKey) -> TensorDictBase:
+    """Write ``(cam, out_key) = adapters[cam]((cam, in_key))`` for every camera, in place.
+
+    Adapters take any leading dims (``[..., C, h, w]`` -> ``[..., K, 2]`` or ``[..., D]``).
+    """
+    for cam, adapter in adapters.items():
+        key = (cam, in_key)
+        if key not in td.keys(include_nested=True):
+            raise KeyError(f"no entry {key!r} to run camera {cam!r}'s adapter on")
+        td.set((cam, out_key), adapter(td.get(key)))
+    return td
+
+
+class KeypointEncoder(Transform):
+    """Per-camera adapters on frozen features: ``(cam, in_key) -> (cam, out_key)``.
+
+    Inside an env the adapters are frozen and in eval mode (a rollout never trains
+    them). Keypoint adapters write ``[..., K, 2]``; the baselines' poolers (AFA, average
+    pooling) can be used the same way with a vector ``out_key`` such as ``"embedding"``.
+    The observation spec gains each output's shape, probed once from the input spec.
+
+    Args:
+        adapters: camera name -> adapter module.
+        in_key / out_key: the leaf keys under each camera.
+    """
+
+    def __init__(self, adapters: Mapping[str, nn.Module], *, in_key: str = "features", out_key: str = "keypoints"):
+        if not adapters:
+            raise ValueError("KeypointEncoder needs at least one camera's adapter")
+        cams = list(adapters)
+        super().__init__(in_keys=[(c, in_key) for c in cams], out_keys=[(c, out_key) for c in cams])
+        self.adapters = nn.ModuleDict({c: adapters[c] for c in cams})
+        self.adapters.requires_grad_(False).eval()
+        self.cameras = cams
+        self.in_leaf, self.out_leaf = in_key, out_key
+
+    def train(self, mode: bool = True):  # frozen inside an env whatever the caller asks
+        super().train(mode)
+        self.adapters.eval()
+        return self
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        with torch.no_grad():
+            return apply_adapters(self.adapters, next_tensordict, self.in_leaf, self.out_leaf)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        for cam, in_key, out_key in zip(self.cameras, self.in_keys, self.out_keys):
+            spec = observation_spec[in_key]
+            feature_dims = spec.shape[-3:]
+            with torch.no_grad():
+                probe = self.adapters[cam](torch.zeros(1, *feature_dims, device=spec.device))
+            observation_spec[out_key] = Unbounded(shape=(*spec.shape[:-3], *probe.shape[1:]), dtype=probe.dtype,
+                                                  device=spec.device)
+        return observation_spec
+
+
+class CatKeypoints(CatTensors):
+    """The cameras' keypoints joined in the given order: ``[..., sum of K, 2]`` at ``out_key``.
+
+    Keypoint ``i`` of camera ``j`` lands at row ``sum(K of cameras before j) + i``. The
+    per-camera entries stay (the policy's encoder and the overlays read them).
+    """
+
+    def __init__(self, cameras: Sequence[str], *, in_key: str = "keypoints", out_key: NestedKey = "keypoints"):
+        cameras = list(cameras)
+        if not cameras:
+            raise ValueError("CatKeypoints needs at least one camera")
+        # TorchRL's CatTensors sorts its in_keys by default; the camera order is the contract here
+        super().__init__(in_keys=[(c, in_key) for c in cameras], out_key=out_key, dim=-2, del_keys=False,
+                         sort=False)
+        self.cameras = cameras
