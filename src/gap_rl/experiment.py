@@ -1,6 +1,7 @@
 """One experiment of the grid: (task, method, backbone, demo count, seed) -> success rate.
 
-A run config is a plain dict (see ``configs/base.yaml``). Things several runs share are
+A run config is a dict (see ``configs/base.yaml``) checked and completed by
+:class:`gap_rl.config.RunConfig` (unknown keys, types, ranges, defaults). Things several runs share are
 :class:`Artifact` s -- demo datasets, GAP-pretrained adapters, action-pretrained
 adapters -- each built once under ``shared_dir`` and found again by its key. Feature
 caches are shared the same way through :mod:`gap_rl.data.feature_cache`. Every stage
@@ -20,39 +21,17 @@ from pathlib import Path
 import torch
 
 from gap_rl.atomic import atomic_write_json
+from gap_rl.config import RunConfig
 from gap_rl.filelock import exclusive_lock
 from gap_rl.loops.datasets import CAMERAS, demos_with_features, mask_entities, policy_inputs, select_entities
 from gap_rl.methods import (
     INIT_FROM_PRETRAINED, METHODS, POOLER_KIND, PRETRAINABLE_POOLERS, build_policy, trainable_parameters,
 )
-from gap_rl.objectives import GAP_TERMS
-
-DEFAULTS = {
-    "backbone": "vc1",
-    "weights": None,
-    "backbone_kwargs": {},
-    "init_seed": 0,
-    "seed": 0,
-    "data": {"image_size": 84, "total_demos": 50, "collect_seed": 0},
-    "proxy": {"task": "lift", "num_demos": 100, "steps": 10_000, "batch_size": 64, "lr": 1e-3,
-              "terms": list(GAP_TERMS), "seed": 0, "policy_steps": 3000},
-    "adapter": {"num_keypoints": 16, "hidden_channels": 256},
-    "policy": {"down_dims": [256, 512, 1024], "history": 2, "horizon": 16, "execute": 8, "step_embed_dim": 256},
-    "train": {"steps": 3000, "batch_size": 64, "lr": 3e-4, "checkpoint_every": 500, "ema_decay": 0.999,
-              "snapshot_at": []},
-    "eval": {"episodes": 20, "seed": 100_000, "num_inference_steps": 10, "max_episode_steps": None},
-}
-
 
 def with_defaults(cfg: dict) -> dict:
-    """The run config with every unspecified entry filled from :data:`DEFAULTS`."""
-    out = copy.deepcopy(DEFAULTS)
-    for key, value in cfg.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key].update(value)
-        else:
-            out[key] = value
-    return out
+    """The run config checked (unknown keys, types, ranges) with every unspecified
+    entry filled from :class:`gap_rl.config.RunConfig`'s defaults."""
+    return RunConfig.from_dict(cfg).to_dict()
 
 
 @dataclass(frozen=True)
@@ -78,21 +57,13 @@ def validate_run(cfg: dict) -> None:
     from gap_rl.envs import TASKS
     from gap_rl.models.backbones import BACKBONES
 
-    cfg = with_defaults(cfg)
-    for key in ("task", "method", "num_demos"):
-        if key not in cfg:
-            raise ValueError(f"run config: missing key {key!r}")
+    cfg = with_defaults(cfg)  # unknown keys, types and ranges (gap_rl.config)
     if cfg["task"] not in TASKS:
         raise ValueError(f"run config 'task': unknown task {cfg['task']!r}; known: {sorted(TASKS)}")
     if cfg["method"] not in METHODS:
         raise ValueError(f"run config 'method': unknown method {cfg['method']!r}; known: {list(METHODS)}")
     if cfg["backbone"] not in BACKBONES:
         raise ValueError(f"run config 'backbone': unknown backbone {cfg['backbone']!r}; known: {BACKBONES}")
-    if not 0 < int(cfg["num_demos"]) <= int(cfg["data"]["total_demos"]):
-        raise ValueError(
-            f"run config 'num_demos': {cfg['num_demos']} demos asked but data.total_demos is "
-            f"{cfg['data']['total_demos']}"
-        )
     weights = cfg["weights"]
     if weights not in (None, "pretrained") and not Path(weights).is_file():
         raise ValueError(f"run config 'weights': checkpoint file {weights} does not exist")
@@ -100,9 +71,6 @@ def validate_run(cfg: dict) -> None:
         proxy = cfg["proxy"]
         if proxy["task"] not in TASKS:
             raise ValueError(f"run config 'proxy.task': unknown task {proxy['task']!r}")
-        bad = set(proxy["terms"]) - set(GAP_TERMS)
-        if bad or not proxy["terms"]:
-            raise ValueError(f"run config 'proxy.terms': {proxy['terms']} must be a non-empty subset of {GAP_TERMS}")
         names = TASKS[proxy["task"]].entities
         chosen = proxy.get("entities") or names
         unknown = [e for e in chosen if e not in names]
@@ -115,14 +83,8 @@ def validate_run(cfg: dict) -> None:
                 f"{len(chosen)} entities {list(chosen)} of proxy task {proxy['task']!r}; choose a subset "
                 f"with 'proxy.entities'"
             )
-    if cfg["method"] == "policy_pretrain" and cfg["adapter"].get("pooler", "ss") not in PRETRAINABLE_POOLERS:
+    if cfg["method"] == "policy_pretrain" and cfg["adapter"]["pooler"] not in PRETRAINABLE_POOLERS:
         raise ValueError(f"run config 'adapter.pooler': must be one of {sorted(PRETRAINABLE_POOLERS)}")
-    train = cfg["train"]
-    if train.get("steps") is None and not train.get("epochs"):
-        raise ValueError("run config 'train': give 'steps' or 'epochs'")
-    horizon, levels = int(cfg["policy"]["horizon"]), len(cfg["policy"]["down_dims"])
-    if horizon % (2 ** (levels - 1)):
-        raise ValueError(f"run config 'policy.horizon': {horizon} must be divisible by {2 ** (levels - 1)}")
 
 
 def _demo_artifact(task: str, num_demos: int, image_size: int, masks: bool, seed: int) -> Artifact:
@@ -202,8 +164,10 @@ def _pretrain_gap_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Pat
     p, a = c["proxy"], c["adapter"]
     entities = select_entities(episodes, mask_entities(demos_path), p.get("entities"))
     cfg = PretrainConfig(steps=p["steps"], batch_size=p["batch_size"], lr=p["lr"], terms=tuple(p["terms"]),
-                         num_keypoints=a["num_keypoints"], hidden_channels=a["hidden_channels"], seed=p["seed"],
-                         cameras=list(CAMERAS))
+                         num_keypoints=a["num_keypoints"], hidden_channels=a["hidden_channels"],
+                         learnable_temperature=a["learnable_temperature"], lambda_center=p["lambda_center"],
+                         lambda_spread=p["lambda_spread"], lambda_div=p["lambda_div"], delta_min=p["delta_min"],
+                         spread_scale=p["spread_scale"], seed=p["seed"], cameras=list(CAMERAS))
     pretrain_gap(episodes, entities, out, cfg, backbone_meta=backbone_meta(c["backbone"], backbone))
 
 

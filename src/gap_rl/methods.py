@@ -54,8 +54,8 @@ def pooler_kwargs(kind: str, channels: int, adapter_cfg: Mapping) -> dict:
                 "learnable_temperature": bool(adapter_cfg.get("learnable_temperature", False))}
     if kind == "attentive":
         return {"in_channels": channels, "num_heads": int(adapter_cfg.get("num_heads", 8)),
-                "out_dim": int(adapter_cfg.get("out_dim", 768))}
-    return {"in_channels": channels, "out_dim": int(adapter_cfg.get("out_dim", 64))}
+                "out_dim": int(adapter_cfg.get("out_dim") or 768)}
+    return {"in_channels": channels, "out_dim": int(adapter_cfg.get("out_dim") or 64)}
 
 
 def build_policy(

@@ -1,0 +1,75 @@
+"""The typed run config: unknown keys, types and ranges refused with the dotted key."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from gap_rl import experiment
+from gap_rl.config import ConfigError, RunConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("raw, message", [
+    ({"train": {"stepz": 5}}, "unknown key 'train.stepz'; known: steps, epochs, batch_size"),
+    ({"proxy": {"lambda_dvi": 9}}, "unknown key 'proxy.lambda_dvi'; known: task, num_demos"),
+    ({"seeed": 1}, "unknown key 'seeed'; known: task, method"),
+    ({"train": {"steps": "5"}}, "'train.steps': expected NoneType or int, got str '5'"),
+    ({"adapter": {"num_keypoints": True}}, "'adapter.num_keypoints': expected int, got bool True"),
+    ({"proxy": {"lambda_div": -1}}, "'proxy.lambda_div': must be >= 0"),
+    ({"train": {"ema_decay": 1.0}}, "'train.ema_decay': must be in"),
+    ({"num_demos": 60}, "'num_demos': 60 demos asked but data.total_demos is 50"),
+    ({"policy": {"horizon": 10, "down_dims": [8, 16, 32]}}, "'policy.horizon': 10 must be divisible by 4"),
+    ({"proxy": {"terms": ["centre"]}}, "'proxy.terms'"),
+    ({"eval": 3}, "'eval': expected a mapping"),
+])
+def test_bad_entries_are_refused_with_their_dotted_key(raw, message):
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace("[", r"\[")):
+        RunConfig.from_dict(raw)
+    with pytest.raises(ValueError, match="run config|unknown key"):  # the grid's validation says the same
+        experiment.validate_run(raw)
+
+
+def test_defaults_fill_what_is_not_given_and_ints_are_accepted_as_floats():
+    cfg = RunConfig.from_dict({"proxy": {"lambda_div": 3}, "train": {"steps": 7}})
+    assert cfg.proxy.lambda_div == 3.0 and isinstance(cfg.proxy.lambda_div, float)
+    assert cfg.train.steps == 7 and cfg.train.batch_size == 64 and cfg.proxy.delta_min == 0.15
+    d = cfg.to_dict()
+    assert d["adapter"]["num_keypoints"] == 16 and d["eval"]["seed"] == 100_000
+    assert RunConfig.from_dict(d) == cfg  # a filled config reads back as itself
+
+
+def test_gap_loss_settings_from_a_grid_file_reach_pretraining(monkeypatch, tmp_path):
+    seen = {}
+
+    def fake_pretrain(episodes, entities, out, cfg, backbone_meta):
+        seen.update(vars(cfg))
+
+    monkeypatch.setattr("gap_rl.loops.pretrain.pretrain_gap", fake_pretrain)
+    monkeypatch.setattr("gap_rl.models.backbones.factory.backbone_from_config", lambda c: type("B", (), {})())
+    monkeypatch.setattr(experiment, "demos_with_features", lambda *a, **k: [])
+    monkeypatch.setattr(experiment, "mask_entities", lambda path: ["cube", "robot"])
+    monkeypatch.setattr(experiment, "select_entities", lambda eps, names, chosen: names)
+    monkeypatch.setattr(experiment, "backbone_meta", lambda *a: {}, raising=False)
+    monkeypatch.setattr("gap_rl.models.backbones.factory.backbone_meta", lambda *a: {})
+    cfg = {"task": "can", "method": "gap", "backbone": "resnet18", "num_demos": 2,
+           "proxy": {"lambda_center": 1.5, "lambda_spread": 0.25, "lambda_div": 4, "delta_min": 0.1,
+                     "spread_scale": 0.6}, "data": {"total_demos": 2}}
+    art = experiment.shared_artifacts(cfg)[-1]
+    assert art.kind == "gap_adapter"
+    other = experiment.shared_artifacts({**cfg, "proxy": {**cfg["proxy"], "lambda_div": 2}})[-1]
+    assert other.key != art.key  # another loss weight is another adapter
+    experiment._pretrain_gap_artifact(art.config, tmp_path / "demos.hdf5", tmp_path / "out", tmp_path)
+    assert (seen["lambda_center"], seen["lambda_spread"], seen["lambda_div"], seen["delta_min"],
+            seen["spread_scale"]) == (1.5, 0.25, 4.0, 0.1, 0.6)
+
+
+def test_a_typo_in_a_grid_file_stops_the_grid_before_anything_runs(tmp_path):
+    grid = tmp_path / "typo.yaml"
+    grid.write_text("name: typo\nextends: [base]\nbase:\n  train: {stepz: 5}\naxes:\n  method: [ss, gap]\n")
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "run.py"), "--grid", str(grid), "--dry-run"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert out.returncode != 0
+    assert "unknown key 'train.stepz'" in out.stdout + out.stderr
