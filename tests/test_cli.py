@@ -63,3 +63,53 @@ def test_train_end_to_end_method_saves_a_loadable_policy(tmp_path):
     assert meta["method"] == "e2e" and meta["backbone"]["kwargs"]["frozen"] is False
     trained_backbone = policy.encoder.poolers["wrist"].backbone
     assert trained_backbone.training is False and any(p.requires_grad for p in trained_backbone.parameters())
+
+
+# --------------------------------------------------------------------------- layout
+
+COMMANDS = ["collect", "pretrain", "train", "evaluate", "viz"]
+
+
+def test_entry_points_name_the_cli_modules():
+    import importlib
+    from pathlib import Path
+
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+
+    scripts = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"]["scripts"]
+    assert set(scripts) == {f"gap-{c}" for c in COMMANDS}
+    for cmd in COMMANDS:
+        module, func = scripts[f"gap-{cmd}"].split(":")
+        assert module == f"gap_rl.cli.{cmd}" and callable(getattr(importlib.import_module(module), func))
+
+
+@pytest.mark.parametrize("cmd", COMMANDS)
+def test_python_dash_m_still_runs_each_command(cmd, monkeypatch, capsys):
+    import runpy
+    import sys
+    import warnings
+
+    monkeypatch.setattr(sys, "argv", [cmd, "--help"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # "found in sys.modules" when re-run as __main__
+        with pytest.raises(SystemExit) as ei:
+            runpy.run_module(f"gap_rl.{cmd}", run_name="__main__", alter_sys=True)
+    assert ei.value.code == 0 and f"gap-{cmd}" in capsys.readouterr().out
+
+
+def test_old_import_paths_still_work():
+    import gap_rl.cli.collect
+    import gap_rl.collect
+    import gap_rl.data.collection
+    from gap_rl import cli_common
+    from gap_rl.cli import _common
+    from gap_rl.data import hdf5, hdf5_reader, hdf5_writer
+    from gap_rl.viz import cli as viz_cli
+
+    assert gap_rl.collect.collect is gap_rl.data.collection.collect
+    assert gap_rl.collect.CollectReport is gap_rl.data.collection.CollectReport
+    assert gap_rl.collect.main is gap_rl.cli.collect.main
+    assert cli_common.add_backbone_args is _common.add_backbone_args
+    assert viz_cli.main is __import__("gap_rl.cli.viz", fromlist=["main"]).main
+    assert hdf5.DemoWriter is hdf5_writer.DemoWriter and hdf5.read_demos is hdf5_reader.read_demos
+    assert callable(hdf5._open) and callable(hdf5._read_one) and callable(hdf5._cameras_in)

@@ -9,7 +9,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-import gap_rl.collect as collect_mod
+from gap_rl.cli import collect as collect_cli
 from gap_rl.collect import collect
 from gap_rl.data import DemoWriter, read_demos
 
@@ -203,15 +203,15 @@ def test_mismatched_seed_or_options_refused(tmp_path):
 
 def test_cli(tmp_path, monkeypatch, capsys):
     rec = Recorder()
-    real = collect_mod.collect
+    real = collect_cli.collect
 
     def with_fakes(*args, **kwargs):
         kwargs.pop("progress")
         return real(*args, **kwargs, **rec.kwargs())
 
-    monkeypatch.setattr(collect_mod, "collect", with_fakes)
+    monkeypatch.setattr(collect_cli, "collect", with_fakes)
     out = tmp_path / "data" / "can.hdf5"
-    rc = collect_mod.main(["--task", "can", "--num-demos", "2", "--out", str(out),
+    rc = collect_cli.main(["--task", "can", "--num-demos", "2", "--out", str(out),
                            "--image-size", str(S), "--masks", "--seed", "3", "--max-tries", "9"])
     assert rc == 0 and "2/2 demos" in capsys.readouterr().out
     assert rec.envs[0].masks and rec.envs[0].image_size == S and rec.seeds[0] == 3
@@ -219,8 +219,8 @@ def test_cli(tmp_path, monkeypatch, capsys):
         assert len(w) == 2
 
     rec2 = Recorder(interrupt_at=0)
-    monkeypatch.setattr(collect_mod, "collect", lambda *a, **k: real(*a, **{**k, **rec2.kwargs()}))
-    rc = collect_mod.main(["--task", "can", "--num-demos", "3", "--out", str(out),
+    monkeypatch.setattr(collect_cli, "collect", lambda *a, **k: real(*a, **{**k, **rec2.kwargs()}))
+    rc = collect_cli.main(["--task", "can", "--num-demos", "3", "--out", str(out),
                            "--image-size", str(S), "--masks", "--seed", "3"])
     assert rc == 130 and "Rerun" in capsys.readouterr().err
 

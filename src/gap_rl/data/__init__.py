@@ -14,7 +14,9 @@ from .buffers import (
     make_frame_buffer,
     make_sequence_buffer,
 )
-from .hdf5 import DEFAULT_CAMERA_MAP, DemoWriter, dataset_info, list_demos, read_demos
+from ._hdf5_common import DEFAULT_CAMERA_MAP
+from .hdf5_reader import dataset_info, list_demos, read_demos
+from .hdf5_writer import DemoWriter
 from .maniskill_io import (
     DEFAULT_MANISKILL_CAMERA_MAP,
     read_maniskill_metadata,

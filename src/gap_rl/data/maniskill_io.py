@@ -20,6 +20,10 @@ what was observed *before* action ``i`` and entry ``T`` is the final observation
 the last action. We keep entries ``0 .. T-1`` so that frame ``i`` pairs with
 ``action[i]`` (the robomimic/our convention) and drop the final one. Files whose obs
 already have T entries are taken as they are.
+
+NaN or Inf in the actions, the proprio datasets or the env states (of the entries
+kept) is refused with :class:`DemoDataError` naming the file, ``traj_<k>/<dataset>``
+and the first bad index.
 """
 
 from __future__ import annotations
@@ -33,7 +37,8 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from ._common import DemoDataError, DemoKeyError, select_names, sort_numbered
+from ._common import DemoDataError, DemoKeyError, check_finite, select_names, sort_numbered
+from ._hdf5_common import open_h5
 
 __all__ = [
     "DEFAULT_MANISKILL_CAMERA_MAP",
@@ -44,15 +49,6 @@ __all__ = [
 #: ManiSkill camera name -> our camera name.
 DEFAULT_MANISKILL_CAMERA_MAP: dict[str, str] = {"base_camera": "agentview", "hand_camera": "wrist"}
 _TRAJ_PREFIX = "traj_"
-
-
-def _open(path) -> h5py.File:
-    try:
-        return h5py.File(path, "r")
-    except FileNotFoundError:
-        raise
-    except OSError as err:
-        raise DemoDataError(path, f"cannot open as HDF5 (truncated or corrupt file?): {err}") from err
 
 
 def read_maniskill_metadata(path: str | Path, json_path: str | Path | None = None) -> dict[str, Any] | None:
@@ -102,6 +98,7 @@ def _flatten_state(group: h5py.Group, T: int, path, where: str) -> np.ndarray:
     parts = []
     for name, arr in sorted(leaves, key=lambda x: x[0]):
         arr = _align(arr, T, path, f"{where}/{name}")
+        check_finite(arr, path, f"{where}/{name}")
         parts.append(arr.reshape(T, -1).astype(np.float64))
     return np.concatenate(parts, axis=1)
 
@@ -169,7 +166,7 @@ def read_maniskill_trajectories(
     meta = read_maniskill_metadata(path, json_path)
     by_id = _episode_meta(meta)
 
-    with _open(path) as f:
+    with open_h5(path, "r") as f:
         names = sort_numbered(list(f.keys()), _TRAJ_PREFIX)
         if not names:
             raise DemoDataError(path, "no traj_<k> groups: empty or not a ManiSkill trajectory file", key="/")
@@ -199,6 +196,7 @@ def read_maniskill_trajectories(
             if actions.ndim != 2 or actions.shape[0] == 0:
                 raise DemoDataError(path, f"expected actions [T, A] with T > 0, got {list(actions.shape)}",
                                     key=f"{name}/actions")
+            check_finite(actions, path, f"{name}/actions")
             T = actions.shape[0]
             out: dict[str, Any] = {"action": torch.from_numpy(actions.astype(np.float32))}
 
@@ -244,6 +242,7 @@ def read_maniskill_trajectories(
                     if key not in obs:
                         raise DemoKeyError(path, "missing proprio dataset (see proprio_keys)", key=node_path)
                     arr = _align(_get(obs, key, path, f"{name}/obs"), T, path, node_path)
+                    check_finite(arr, path, node_path)
                     parts.append(arr.reshape(T, -1).astype(np.float32))
                 out["observation"] = torch.from_numpy(np.concatenate(parts, axis=1))
 

@@ -4,6 +4,9 @@
 >>> env = make_env("lift", image_size=84, masks=True, seed=0)
 >>> td = env.rollout(10)
 
+A task that is not shipped is added with :func:`register_task` (a variant of a shipped
+one: ``dataclasses.replace(TASKS["lift"], name=..., ...)``); see :mod:`gap_rl.envs.registry`.
+
 See docs/envs.md for keys, action conventions and measured speeds.
 """
 
@@ -17,9 +20,30 @@ os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"] if os.environ
 os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "gap_rl", "numba"))
 
 from .base import GarbageFrameError, SimTaskEnv  # noqa: E402
-from .tasks import TASKS, TaskSpec  # noqa: E402
+from .registry import (  # noqa: E402
+    TaskSpecError,
+    make_expert,
+    register_expert,
+    register_task,
+    task_spec,
+    unregister_task,
+)
+from .tasks import SHIPPED_TASKS, TASKS, TaskSpec  # noqa: E402
 
-__all__ = ["TASKS", "TaskSpec", "make_env", "SimTaskEnv", "GarbageFrameError"]
+__all__ = [
+    "SHIPPED_TASKS",
+    "TASKS",
+    "GarbageFrameError",
+    "SimTaskEnv",
+    "TaskSpec",
+    "TaskSpecError",
+    "make_env",
+    "make_expert",
+    "register_expert",
+    "register_task",
+    "task_spec",
+    "unregister_task",
+]
 
 
 def make_env(
@@ -34,7 +58,7 @@ def make_env(
     check_frames: bool = True,
     **sim_options,
 ) -> SimTaskEnv:
-    """Build the TorchRL env of ``task`` (a key of :data:`TASKS`).
+    """Build the TorchRL env of ``task`` (a key of :data:`TASKS`, shipped or registered).
 
     Extra keyword arguments go to the simulator: for robosuite ``render_speedups``
     (default True: cheap shadows, no multisampling, no reflections), ``shadow_size``,
@@ -54,8 +78,8 @@ def make_env(
         from .maniskill_env import ManiSkillBackend
 
         backend = ManiSkillBackend(spec, image_size=image_size, masks=masks, seed=seed, **sim_options)
-    else:  # pragma: no cover - registry is static
-        raise ValueError(f"unknown simulator {spec.simulator!r}")
+    else:  # pragma: no cover - register_task only admits the simulators above
+        raise ValueError(f"task {task!r}: unknown simulator {spec.simulator!r}")
     env = SimTaskEnv(
         backend,
         image_size=image_size,

@@ -62,6 +62,11 @@ class Backend:
     def state_dim(self) -> int:  # pragma: no cover
         raise NotImplementedError
 
+    def action_dim(self) -> int | None:
+        """Size of the simulator's action vector, when the backend can tell (checked
+        against ``TaskSpec.action_dim``)."""
+        return None
+
     def rng_snapshot(self):
         """Opaque copy of the reset randomness, so a reset can be repeated exactly."""
         return None
@@ -108,6 +113,12 @@ class SimTaskEnv(EnvBase):
         self.check_frames = bool(check_frames)
         self.camera_names = tuple(backend.camera_names)
         self._elapsed = 0
+        sim_actions = backend.action_dim()
+        if sim_actions is not None and sim_actions != self.task.action_dim:
+            raise ValueError(
+                f"task {self.task.name!r}: TaskSpec.action_dim is {self.task.action_dim} but the simulator's "
+                f"action has {sim_actions} entries; set action_dim={sim_actions} in the spec"
+            )
         self._entity_ids = {c: backend.entity_ids(c) for c in self.camera_names} if masks else {}
         self._make_specs()
 
@@ -140,6 +151,11 @@ class SimTaskEnv(EnvBase):
             td[cam, "pixels"] = torch.from_numpy(np.ascontiguousarray(frame.images[cam]))
             if self.masks:
                 td[cam, "masks"] = torch.from_numpy(self._masks_of(cam, frame.segmentation[cam]))
+        if frame.proprio.shape != (self.task.proprio_dim,):
+            raise ValueError(
+                f"task {self.task.name!r}: TaskSpec.proprio_dim is {self.task.proprio_dim} but the simulator's "
+                f"proprio has shape {list(frame.proprio.shape)}; set proprio_dim={frame.proprio.size} in the spec"
+            )
         td["observation"] = torch.as_tensor(frame.proprio, dtype=torch.float32)
         td["state"] = torch.as_tensor(frame.state, dtype=torch.float64)
         td["success"] = torch.tensor([bool(frame.success)])

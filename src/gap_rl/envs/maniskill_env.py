@@ -202,6 +202,9 @@ class ManiSkillBackend(Backend):
     def state_dim(self) -> int:
         return int(self.env.get_state().reshape(-1).shape[0])
 
+    def action_dim(self) -> int:
+        return int(self.action_low.shape[0])
+
     # ----------------------------------------------------------------- sim
     def seed(self, seed: int) -> None:
         self._pending_seed = int(seed)

@@ -143,6 +143,9 @@ class RobosuiteBackend(Backend):
     def state_dim(self) -> int:
         return int(self.env.sim.get_state().flatten().shape[0])
 
+    def action_dim(self) -> int:
+        return int(self.env.action_dim)
+
     # ------------------------------------------------------------------ sim
     def seed(self, seed: int) -> None:
         # re-seed in place: placement samplers and robot init hold this generator

@@ -1,4 +1,10 @@
-"""Task registry: which simulator, cameras and semantic entities each task uses."""
+"""Task registry: which simulator, cameras and semantic entities each task uses.
+
+:data:`TASKS` is a read-only, live view of the registry: the shipped tasks
+(:data:`SHIPPED_TASKS`) plus those added at run time with
+:func:`gap_rl.envs.register_task` (:mod:`gap_rl.envs.registry`), which is the one way
+to change it.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +12,10 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Mapping
 
-__all__ = ["TaskSpec", "TASKS"]
+__all__ = ["SHIPPED_TASKS", "SIMULATORS", "TASKS", "TaskSpec"]
+
+#: simulators :func:`gap_rl.envs.make_env` has a backend for.
+SIMULATORS = ("robosuite", "maniskill")
 
 
 def _frozen(d: dict) -> Mapping:
@@ -18,10 +27,11 @@ class TaskSpec:
     """Static description of one task.
 
     Attributes:
-        name: our task name (key of :data:`TASKS`).
-        simulator: ``"robosuite"`` or ``"maniskill"``.
+        name: our task name (key of :data:`TASKS`; letters, digits, ``_ . -``).
+        simulator: one of :data:`SIMULATORS` (``"robosuite"``, ``"maniskill"``).
         sim_id: the simulator's environment id.
-        cameras: our camera name (``"agentview"``, ``"wrist"``) -> simulator camera name.
+        cameras: our camera name -> simulator camera name; ``"agentview"`` and
+            ``"wrist"`` are required (the policies read both), agent view first.
         entities: entity names in mask order; ``"robot"`` is always first.
         entity_sources: entity -> simulator names that make up the entity (robosuite
             instance names, ManiSkill actor names). ``"robot"`` is resolved from the
@@ -30,7 +40,11 @@ class TaskSpec:
         action_dim: size of the action vector (all in [-1, 1]).
         proprio_dim: size of ``"observation"``.
         table_color: RGBA for the table top, or ``None`` for the simulator's default.
-        sim_kwargs: extra keyword arguments for the simulator constructor.
+        sim_kwargs: extra keyword arguments for the simulator constructor
+            (``robosuite.make`` / ``gym.make``), e.g. ``{"robots": "IIWA"}``.
+
+    A variant of a task is ``dataclasses.replace(TASKS["lift"], name=..., ...)``;
+    :func:`gap_rl.envs.register_task` checks a spec before it enters the registry.
     """
 
     name: str
@@ -83,7 +97,8 @@ def _ms(name, sim_id, entities, steps, **kw):
     )
 
 
-TASKS: Mapping[str, TaskSpec] = _frozen(
+#: the tasks this package ships (never changes).
+SHIPPED_TASKS: Mapping[str, TaskSpec] = _frozen(
     {
         t.name: t
         for t in [
@@ -106,3 +121,9 @@ TASKS: Mapping[str, TaskSpec] = _frozen(
         ]
     }
 )
+
+# The registry itself: only gap_rl.envs.registry writes to it.
+_REGISTRY: dict[str, TaskSpec] = dict(SHIPPED_TASKS)
+#: every task :func:`gap_rl.envs.make_env` can build: a read-only view that follows the
+#: registry, so tasks registered later appear in it (and in ``from ... import TASKS``).
+TASKS: Mapping[str, TaskSpec] = MappingProxyType(_REGISTRY)

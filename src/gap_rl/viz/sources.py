@@ -208,19 +208,19 @@ def _read_single_demo(path: Path, demo_name: str, cameras, with_masks: bool) -> 
     # per-demo reader so a late demo does not load every earlier one.
     import h5py
 
-    from gap_rl.data import hdf5
+    from gap_rl.data import DEFAULT_CAMERA_MAP, hdf5_reader
 
-    camera_map = dict(hdf5.DEFAULT_CAMERA_MAP)
+    camera_map = dict(DEFAULT_CAMERA_MAP)
     with h5py.File(path, "r") as f:
         obs = f["data"][demo_name].get("obs")
         if obs is None:
             raise KeyError(f"{path}: data/{demo_name} has no 'obs' group")
         if cameras is None:
-            cams = hdf5._cameras_in(obs, camera_map)
+            cams = hdf5_reader._cameras_in(obs, camera_map)
         else:
             cams = {cam: camera_map.get(cam, cam) for cam in cameras}
         mask_flag = bool(with_masks) and any(f"{sim}_masks" in obs for sim in cams.values())
-        return hdf5._read_one(f, path, demo_name, cams, mask_flag, (), camera_map, False)
+        return hdf5_reader._read_one(f, path, demo_name, cams, mask_flag, (), camera_map, False)
 
 
 def clip_from_video(

@@ -1,0 +1,15 @@
+"""The command-line programs, one module each.
+
+| command        | module                   | also runs as                 |
+|----------------|--------------------------|------------------------------|
+| ``gap-collect``  | :mod:`gap_rl.cli.collect`  | ``python -m gap_rl.collect``  |
+| ``gap-pretrain`` | :mod:`gap_rl.cli.pretrain` | ``python -m gap_rl.pretrain`` |
+| ``gap-train``    | :mod:`gap_rl.cli.train`    | ``python -m gap_rl.train``    |
+| ``gap-evaluate`` | :mod:`gap_rl.cli.evaluate` | ``python -m gap_rl.evaluate`` |
+| ``gap-viz``      | :mod:`gap_rl.cli.viz`      | ``python -m gap_rl.viz``      |
+
+Each module has ``main(argv=None) -> int`` (the exit status) and keeps its imports of
+torch, simulators and models inside ``main`` where it can, so ``--help`` is quick. The
+work itself lives in the library (:mod:`gap_rl.data.collection`, :mod:`gap_rl.loops`,
+:mod:`gap_rl.viz`); the ``gap-*`` names are ``[project.scripts]`` in pyproject.toml.
+"""
