@@ -25,7 +25,7 @@ from gap_rl.config import RunConfig
 from gap_rl.filelock import exclusive_lock
 from gap_rl.loops.datasets import CAMERAS, demos_with_features, mask_entities, policy_inputs, select_entities
 from gap_rl.methods import (
-    INIT_FROM_PRETRAINED, METHODS, POOLER_KIND, PRETRAINABLE_POOLERS, build_policy, trainable_parameters,
+    METHODS, PRETRAINABLE_POOLERS, build_policy, get_method, trainable_parameters,
 )
 
 def with_defaults(cfg: dict) -> dict:
@@ -67,7 +67,8 @@ def validate_run(cfg: dict) -> None:
     weights = cfg["weights"]
     if weights not in (None, "pretrained") and not Path(weights).is_file():
         raise ValueError(f"run config 'weights': checkpoint file {weights} does not exist")
-    if cfg["method"] in INIT_FROM_PRETRAINED:
+    method = METHODS[cfg["method"]]
+    if method.init_from:
         proxy = cfg["proxy"]
         if proxy["task"] not in TASKS:
             raise ValueError(f"run config 'proxy.task': unknown task {proxy['task']!r}")
@@ -77,13 +78,13 @@ def validate_run(cfg: dict) -> None:
         if unknown:
             raise ValueError(f"run config 'proxy.entities': {unknown} are not entities of {proxy['task']!r} {names}")
         k = int(cfg["adapter"]["num_keypoints"])
-        if cfg["method"] == "gap" and k % len(chosen):
+        if method.init_from == "gap_adapter" and k % len(chosen):
             raise ValueError(
                 f"run config 'adapter.num_keypoints': {k} keypoints cannot be split evenly over the "
                 f"{len(chosen)} entities {list(chosen)} of proxy task {proxy['task']!r}; choose a subset "
                 f"with 'proxy.entities'"
             )
-    if cfg["method"] == "policy_pretrain" and cfg["adapter"]["pooler"] not in PRETRAINABLE_POOLERS:
+    if method.pooler is None and cfg["adapter"]["pooler"] not in PRETRAINABLE_POOLERS:
         raise ValueError(f"run config 'adapter.pooler': must be one of {sorted(PRETRAINABLE_POOLERS)}")
 
 
@@ -97,10 +98,10 @@ def shared_artifacts(cfg: dict) -> list[Artifact]:
     cfg = with_defaults(cfg)
     data = cfg["data"]
     out = [_demo_artifact(cfg["task"], data["total_demos"], data["image_size"], True, data["collect_seed"])]
-    if cfg["method"] in INIT_FROM_PRETRAINED:
+    kind = get_method(cfg["method"]).init_from
+    if kind:
         proxy = cfg["proxy"]
         demos = _demo_artifact(proxy["task"], proxy["num_demos"], data["image_size"], True, data["collect_seed"])
-        kind = "gap_adapter" if cfg["method"] == "gap" else "proxy_policy_adapter"
         config = {"demos": demos.key, "backbone": _backbone_cfg(cfg), "adapter": cfg["adapter"],
                   "proxy": {k: v for k, v in proxy.items() if k != "task"}}
         if kind == "proxy_policy_adapter":
@@ -174,23 +175,21 @@ def _pretrain_gap_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Pat
 def _pretrain_policy_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Path) -> None:
     """Table IV's baseline: the adapter trained with the action loss on the proxy demos."""
     from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
-    from gap_rl.methods import pooler_kwargs
-    from gap_rl.models.adapters.io import save_adapters
+    from gap_rl.models.adapters.io import adapter_spec, save_adapters
     from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
 
     backbone = backbone_from_config(c["backbone"])
     episodes = demos_with_features(demos_path, backbone, shared_dir / "features", masks=False)
     channels = episodes[0].get((CAMERAS[0], "features")).shape[-3]
     torch.manual_seed(c["proxy"]["seed"])
-    pooler = c["adapter"].get("pooler", "ss")
+    pooler = c["adapter"].get("pooler", "ss")  # the from-scratch method with that pooler: ss or afa
     policy = build_policy(pooler, cameras=CAMERAS, channels=channels, proprio_dim=episodes[0]["observation"].shape[-1],
                           action_dim=episodes[0]["action"].shape[-1], adapter_cfg=c["adapter"], policy_cfg=c["policy"])
     summary = train_policy(episodes, policy, out, PolicyTrainConfig(steps=c["proxy"]["policy_steps"],
                                                                      seed=c["proxy"]["seed"]))
     trained = summary["ema_policy"].encoder.poolers
-    kind = POOLER_KIND[pooler]
     save_adapters(out / "adapter", {cam: trained[cam] for cam in CAMERAS}, {
-        "kind": kind, "kwargs": pooler_kwargs(kind, channels, c["adapter"]),
+        **adapter_spec(trained[CAMERAS[0]]),
         "backbone": backbone_meta(c["backbone"], backbone),
         "pretraining": {"objective": "diffusion action loss", "fit": summary["fit"]},
     })
@@ -224,14 +223,15 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     timings["artifacts_s"] = time.perf_counter() - t0
 
     target = artifact_path(artifacts[0], shared_dir)
-    e2e = cfg["method"] == "e2e"
+    method = get_method(cfg["method"])
+    e2e = method.trains_backbone
     episodes, channels, frozen, backbones, bb_cfg = policy_inputs(
         cfg["method"], _backbone_cfg(cfg), target, shared_dir / "features", num_demos=cfg["num_demos"],
         masks=True)  # target demos carry masks: the keypoint metrics use them
     reference = backbones[CAMERAS[0]] if e2e else frozen
     provenance = reference.provenance
     pretrained = None
-    if cfg["method"] in INIT_FROM_PRETRAINED:
+    if method.init_from:
         pretrained, _ = load_adapters(artifact_path(artifacts[-1], shared_dir) / "adapter")
 
     torch.manual_seed(cfg["seed"])
@@ -242,8 +242,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     )
     keypoints = {}
     entities = mask_entities(target)
-    is_keypoint = not e2e and cfg["method"] not in ("afa", "avgpool")
-    if is_keypoint and cfg["adapter"]["num_keypoints"] % len(entities) == 0:
+    if method.has_keypoints(cfg["adapter"]) and cfg["adapter"]["num_keypoints"] % len(entities) == 0:
         keypoints["before_finetune"] = keypoint_quality(policy.encoder.poolers, episodes[-1:], CAMERAS, entities)
 
     t1 = time.perf_counter()

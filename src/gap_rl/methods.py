@@ -17,34 +17,60 @@ backbone and policy and in how it is initialised and trained:
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
-import torch
 from torch import nn
 
 from gap_rl.models.adapters.io import build_adapter
 from gap_rl.models.backbones import Backbone
-from gap_rl.models.backbones.base import images_from_pixels
-from gap_rl.policy import DiffusionPolicy, ObservationEncoder
-
-METHODS = ("e2e", "ss", "afa", "gap", "avgpool", "policy_pretrain")
-POOLER_KIND = {"e2e": "keypoint", "ss": "keypoint", "gap": "keypoint", "policy_pretrain": "keypoint",
-               "afa": "attentive", "avgpool": "avgpool"}
-INIT_FROM_PRETRAINED = {"gap", "policy_pretrain"}
-# poolers that policy_pretrain can pretrain with the action loss (adapter.pooler)
-PRETRAINABLE_POOLERS = {"ss", "afa"}
+from gap_rl.policy import DiffusionPolicy, EndToEndEncoder, build_diffusion_policy
 
 
-class EndToEndEncoder(nn.Module):
-    """Trainable backbone then pooler, on raw uint8 frames ``[..., H, W, 3]``."""
+@dataclass(frozen=True)
+class Method:
+    """What sets a method apart: its pooler, where that pooler's initial weights come
+    from, and whether the backbone trains (then the policy reads frames, not cached
+    features). Code asks these questions of the record, never of the method's name."""
 
-    def __init__(self, backbone: Backbone, pooler: nn.Module):
-        super().__init__()
-        self.backbone = backbone
-        self.pooler = pooler
-        self.flat_dim = pooler.flat_dim
+    name: str
+    description: str
+    pooler: str | None  # adapter kind; None: the run's ``adapter.pooler`` picks it (ss | afa)
+    init_from: str | None = None  # the shared artefact whose adapter initialises the pooler
+    trains_backbone: bool = False
 
-    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
-        return self.pooler(self.backbone(images_from_pixels(pixels)))
+    def pooler_kind(self, adapter_cfg: Mapping) -> str:
+        return self.pooler or POOLER_CHOICES[adapter_cfg.get("pooler", "ss")]
+
+    @property
+    def inputs(self) -> str:
+        """The per-camera entry the policy reads: ``"pixels"`` or ``"features"``."""
+        return "pixels" if self.trains_backbone else "features"
+
+    def has_keypoints(self, adapter_cfg: Mapping) -> bool:
+        """Whether its keypoints sit on a frozen backbone's map (the keypoint metrics apply)."""
+        return not self.trains_backbone and self.pooler_kind(adapter_cfg) == "keypoint"
+
+
+# adapter.pooler values for methods that let the run pick (policy_pretrain)
+POOLER_CHOICES = {"ss": "keypoint", "afa": "attentive"}
+
+METHODS: dict[str, Method] = {m.name: m for m in (
+    Method("e2e", "ResNet trained end to end + spatial-softmax adapter", "keypoint", trains_backbone=True),
+    Method("ss", "frozen backbone + keypoint adapter from scratch", "keypoint"),
+    Method("afa", "frozen backbone + attentive pooler", "attentive"),
+    Method("gap", "frozen backbone + keypoint adapter initialised by GAP", "keypoint", init_from="gap_adapter"),
+    Method("avgpool", "frozen backbone + global average pooling", "avgpool"),
+    Method("policy_pretrain", "frozen backbone + adapter pretrained with the action loss on the proxy task, "
+           "transferred without its diffusion head", None, init_from="proxy_policy_adapter"),
+)}
+INIT_FROM_PRETRAINED = {name for name, m in METHODS.items() if m.init_from}
+PRETRAINABLE_POOLERS = set(POOLER_CHOICES)
+
+
+def get_method(name: str) -> Method:
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; expected one of {list(METHODS)}")
+    return METHODS[name]
 
 
 def pooler_kwargs(kind: str, channels: int, adapter_cfg: Mapping) -> dict:
@@ -71,33 +97,23 @@ def build_policy(
     pretrained_adapters: Mapping[str, nn.Module] | None = None,
 ) -> DiffusionPolicy:
     """The policy of ``method``; ``pretrained_adapters`` initialise gap / policy_pretrain."""
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; expected one of {METHODS}")
-    kind = POOLER_KIND[method]
-    if method == "policy_pretrain":
-        kind = POOLER_KIND[adapter_cfg.get("pooler", "ss")]
+    m = get_method(method)
+    kind = m.pooler_kind(adapter_cfg)
     kwargs = pooler_kwargs(kind, channels, adapter_cfg)
     poolers = {}
     for cam in cameras:
         pooler = build_adapter(kind, **kwargs)
-        if method in INIT_FROM_PRETRAINED:
+        if m.init_from:
             if pretrained_adapters is None or cam not in pretrained_adapters:
                 raise ValueError(f"method {method!r} needs a pretrained adapter for camera {cam!r}")
             pooler.load_state_dict(pretrained_adapters[cam].state_dict())
-        if method == "e2e":
+        if m.trains_backbone:
             if e2e_backbones is None:
-                raise ValueError("method 'e2e' needs its trainable backbones")
+                raise ValueError(f"method {method!r} needs its trainable backbones")
             pooler = EndToEndEncoder(e2e_backbones[cam], pooler)
         poolers[cam] = pooler
-    encoder = ObservationEncoder(
-        poolers, history=int(policy_cfg.get("history", 2)), proprio_dim=proprio_dim,
-        in_key="pixels" if method == "e2e" else "features",
-    )
-    return DiffusionPolicy(
-        encoder, action_dim=action_dim, proprio_dim=proprio_dim, horizon=int(policy_cfg.get("horizon", 16)),
-        down_dims=tuple(policy_cfg.get("down_dims", (256, 512, 1024))),
-        step_embed_dim=int(policy_cfg.get("step_embed_dim", 256)),
-    )
+    return build_diffusion_policy(poolers, in_key=m.inputs, proprio_dim=proprio_dim, action_dim=action_dim,
+                                  policy_cfg=policy_cfg)
 
 
 def trainable_parameters(policy: DiffusionPolicy) -> dict:

@@ -43,7 +43,7 @@ def main(argv=None) -> int:
 
     policy, meta = load_policy(args.policy)
     backbone = None
-    if meta["method"] != "e2e":
+    if meta["encoder"]["inputs"] == "features":  # a frozen backbone feeds the policy
         bb = meta["backbone"]
         weights = weights_from_meta(bb) if args.weights == "meta" else args.weights
         backbone = backbone_from_meta(bb, weights)

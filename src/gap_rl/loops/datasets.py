@@ -70,14 +70,15 @@ def policy_inputs(method: str, backbone_cfg: dict, demos_path, cache_root, *, nu
     """The target demos as a method trains on them, and the backbones involved.
 
     Frozen-backbone methods get cached features (and the masks, with ``masks=True``);
-    ``e2e`` gets raw frames and one trainable backbone per camera. Returns ``(episodes, channels, frozen, e2e_backbones, bb_cfg)``
+    methods whose backbone trains (``e2e``) get raw frames and one trainable backbone per camera. Returns ``(episodes, channels, frozen, e2e_backbones, bb_cfg)``
     where ``frozen`` is the frozen backbone (None for e2e) and ``bb_cfg`` the config the
     backbones were built from.
     """
     from gap_rl.data import read_demos
+    from gap_rl.methods import get_method
     from gap_rl.models.backbones.factory import backbone_from_config
 
-    if method == "e2e":
+    if get_method(method).trains_backbone:
         bb_cfg = {**backbone_cfg, "frozen": False, "norm": "group"}
         backbones = {cam: backbone_from_config(bb_cfg) for cam in cameras}
         episodes = read_demos(demos_path, num_demos=num_demos, cameras=list(cameras))

@@ -13,11 +13,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import torch
 from safetensors.torch import load_file, save_file
 
 from gap_rl.atomic import atomic_write, atomic_write_json
-from gap_rl.policy.model import DiffusionPolicy
+from gap_rl.models.adapters.io import adapter_spec, build_adapter
+from gap_rl.policy.model import DiffusionPolicy, EndToEndEncoder, build_diffusion_policy
 
 WEIGHTS_FILE = "policy.safetensors"
 META_FILE = "policy.json"
@@ -38,7 +38,7 @@ def save_policy(folder: str | Path, policy: DiffusionPolicy, meta: dict) -> Path
         raise ValueError(f"policy meta lacks {missing}")
     folder = Path(folder)
     save_policy_weights(folder / WEIGHTS_FILE, policy)
-    atomic_write_json(folder / META_FILE, meta)
+    atomic_write_json(folder / META_FILE, {**meta, "encoder": describe_encoder(policy)})
     return folder
 
 
@@ -58,8 +58,9 @@ def load_policy_weights(path: str | Path, policy: DiffusionPolicy) -> DiffusionP
 
 
 def load_policy(folder: str | Path, *, weights="meta") -> tuple[DiffusionPolicy, dict]:
-    """Rebuild a saved policy (and, for ``e2e``, its trainable backbones)."""
-    from gap_rl.methods import build_policy
+    """Rebuild a saved policy (and, when its backbones trained, their architecture) from
+    the ``encoder`` description :func:`save_policy` recorded; the weights file then
+    fills in every parameter."""
     from gap_rl.models.backbones.factory import backbone_from_meta
 
     folder = Path(folder)
@@ -67,18 +68,19 @@ def load_policy(folder: str | Path, *, weights="meta") -> tuple[DiffusionPolicy,
         if not (folder / name).is_file():
             raise FileNotFoundError(f"policy folder {folder} has no {name}")
     meta = json.loads((folder / META_FILE).read_text())
-    missing = [k for k in REQUIRED if k not in meta]
+    missing = [k for k in (*REQUIRED, "encoder") if k not in meta]
     if missing:
-        raise ValueError(f"{folder / META_FILE} lacks {missing}")
-    e2e = None
-    if meta["method"] == "e2e":
-        # trained weights come from the policy file; the build only gives the architecture
-        e2e = {cam: backbone_from_meta(meta["backbone"]) for cam in meta["cameras"]}
-    policy = build_policy(
-        meta["method"], cameras=meta["cameras"], channels=meta["channels"], proprio_dim=meta["proprio_dim"],
-        action_dim=meta["action_dim"], adapter_cfg=meta["adapter"], policy_cfg=meta["policy"], e2e_backbones=e2e,
-        pretrained_adapters=_placeholder_adapters(meta),
-    )
+        raise ValueError(f"{folder / META_FILE} lacks {missing} (saved by an older gap_rl? retrain or re-save it)")
+    encoder = meta["encoder"]
+    poolers = {}
+    for cam in meta["cameras"]:
+        spec = encoder["poolers"][cam]
+        pooler = build_adapter(spec["kind"], **spec["kwargs"])
+        if encoder["inputs"] == "pixels":  # the trained backbone's weights are in the policy file
+            pooler = EndToEndEncoder(backbone_from_meta(meta["backbone"]), pooler)
+        poolers[cam] = pooler
+    policy = build_diffusion_policy(poolers, in_key=encoder["inputs"], proprio_dim=meta["proprio_dim"],
+                                    action_dim=meta["action_dim"], policy_cfg=meta["policy"])
     state = load_file(str(folder / WEIGHTS_FILE))
     try:
         policy.load_state_dict(state, strict=True)
@@ -87,13 +89,11 @@ def load_policy(folder: str | Path, *, weights="meta") -> tuple[DiffusionPolicy,
     return policy.eval(), meta
 
 
-def _placeholder_adapters(meta: dict):
-    """gap / policy_pretrain policies are built from pretrained adapters; the saved
-    weights overwrite them, so freshly built ones of the right shape stand in."""
-    from gap_rl.methods import INIT_FROM_PRETRAINED, POOLER_KIND, pooler_kwargs
-    from gap_rl.models.adapters.io import build_adapter
-
-    if meta["method"] not in INIT_FROM_PRETRAINED:
-        return None
-    kind = POOLER_KIND[meta["adapter"].get("pooler", "ss")] if meta["method"] == "policy_pretrain" else "keypoint"
-    return {cam: build_adapter(kind, **pooler_kwargs(kind, meta["channels"], meta["adapter"])) for cam in meta["cameras"]}
+def describe_encoder(policy: DiffusionPolicy) -> dict:
+    """What rebuilds the policy's observation encoder: its input and each camera's pooler."""
+    enc = policy.encoder
+    poolers = {}
+    for cam in enc.cameras:
+        module = enc.poolers[cam]
+        poolers[cam] = adapter_spec(module.pooler if isinstance(module, EndToEndEncoder) else module)
+    return {"inputs": enc.in_key, "poolers": poolers}

@@ -6,9 +6,23 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 
+from gap_rl.models.backbones.base import images_from_pixels
 from gap_rl.models.unet1d import ConditionalUnet1D
 from gap_rl.transforms.keypoints import apply_adapters
 from gap_rl.policy.normalizer import MinMaxNormalizer
+
+
+class EndToEndEncoder(nn.Module):
+    """Trainable backbone then pooler, on raw uint8 frames ``[..., H, W, 3]``."""
+
+    def __init__(self, backbone: nn.Module, pooler: nn.Module):
+        super().__init__()
+        self.backbone = backbone
+        self.pooler = pooler
+        self.flat_dim = pooler.flat_dim
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        return self.pooler(self.backbone(images_from_pixels(pixels)))
 
 
 class ObservationEncoder(nn.Module):
@@ -82,3 +96,15 @@ class DiffusionPolicy(nn.Module):
 
     def denoise(self, noisy_actions: torch.Tensor, step: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         return self.unet(noisy_actions, step, cond)
+
+
+def build_diffusion_policy(poolers: Mapping[str, nn.Module], *, in_key: str, proprio_dim: int, action_dim: int,
+                           policy_cfg: Mapping) -> DiffusionPolicy:
+    """The Diffusion Policy over per-camera ``poolers`` (the one place its settings are read)."""
+    encoder = ObservationEncoder(poolers, history=int(policy_cfg.get("history", 2)), proprio_dim=proprio_dim,
+                                 in_key=in_key)
+    return DiffusionPolicy(
+        encoder, action_dim=action_dim, proprio_dim=proprio_dim, horizon=int(policy_cfg.get("horizon", 16)),
+        down_dims=tuple(policy_cfg.get("down_dims", (256, 512, 1024))),
+        step_embed_dim=int(policy_cfg.get("step_embed_dim", 256)),
+    )

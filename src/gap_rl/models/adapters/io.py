@@ -31,9 +31,20 @@ META_FILE = "adapter.json"
 
 
 def build_adapter(kind: str, **kwargs) -> torch.nn.Module:
+    """An adapter of ``kind``; it remembers ``kind`` and ``kwargs`` (:func:`adapter_spec`)."""
     if kind not in ADAPTER_KINDS:
         raise ValueError(f"unknown adapter kind {kind!r}; expected one of {sorted(ADAPTER_KINDS)}")
-    return ADAPTER_KINDS[kind](**kwargs)
+    module = ADAPTER_KINDS[kind](**kwargs)
+    module.adapter_spec = {"kind": kind, "kwargs": dict(kwargs)}
+    return module
+
+
+def adapter_spec(module: torch.nn.Module) -> dict:
+    """``{"kind", "kwargs"}`` that rebuild ``module`` (made by :func:`build_adapter`)."""
+    spec = getattr(module, "adapter_spec", None)
+    if spec is None:
+        raise ValueError(f"{type(module).__name__} was not made by build_adapter: its constructor arguments are unknown")
+    return spec
 
 
 def save_adapters(folder: str | Path, adapters: Mapping[str, torch.nn.Module], meta: dict) -> Path:
