@@ -15,7 +15,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
-from gap_rl.objectives.gap import GAP_TERMS
+from gap_rl.objectives.gap import DEFAULT_DELTA_MIN, DEFAULT_SPREAD_SCALE, DEFAULT_WEIGHTS, GAP_TERMS
 
 
 class ConfigError(ValueError):
@@ -40,11 +40,11 @@ class ProxyConfig:
     lr: float = 1e-3
     terms: list = field(default_factory=lambda: list(GAP_TERMS))
     entities: list | None = None  # mask entities the keypoint groups follow (default: all)
-    lambda_center: float = 0.3
-    lambda_spread: float = 0.5
-    lambda_div: float = 2.0
-    delta_min: float = 0.15
-    spread_scale: float = 0.8
+    lambda_center: float = DEFAULT_WEIGHTS["center"]
+    lambda_spread: float = DEFAULT_WEIGHTS["spread"]
+    lambda_div: float = DEFAULT_WEIGHTS["div"]
+    delta_min: float = DEFAULT_DELTA_MIN
+    spread_scale: float = DEFAULT_SPREAD_SCALE
     seed: int = 0
     policy_steps: int = 3000  # policy_pretrain: action-loss steps on the proxy demos
 

@@ -17,6 +17,7 @@ from gap_rl.loops.fit import FitConfig, fit
 from gap_rl.models.adapters import KeypointAdapter
 from gap_rl.models.adapters.io import save_adapters
 from gap_rl.objectives import GAP_TERMS, GAPLoss
+from gap_rl.objectives.gap import DEFAULT_DELTA_MIN, DEFAULT_SPREAD_SCALE, DEFAULT_WEIGHTS
 
 
 @dataclass
@@ -28,11 +29,11 @@ class PretrainConfig:
     hidden_channels: int = 256
     learnable_temperature: bool = False
     terms: Sequence[str] = GAP_TERMS
-    lambda_center: float = 0.3
-    lambda_spread: float = 0.5
-    lambda_div: float = 2.0
-    delta_min: float = 0.15
-    spread_scale: float = 0.8
+    lambda_center: float = DEFAULT_WEIGHTS["center"]
+    lambda_spread: float = DEFAULT_WEIGHTS["spread"]
+    lambda_div: float = DEFAULT_WEIGHTS["div"]
+    delta_min: float = DEFAULT_DELTA_MIN
+    spread_scale: float = DEFAULT_SPREAD_SCALE
     holdout_episodes: int = 1
     checkpoint_every: int = 500
     seed: int = 0

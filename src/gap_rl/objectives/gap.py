@@ -14,6 +14,10 @@ from torchrl.objectives import LossModule
 from gap_rl.geometry import mask_moments
 
 GAP_TERMS = ("center", "spread", "div")
+# the paper's settings (§III-C): term weights, the minimum keypoint spacing and the spread target scale
+DEFAULT_WEIGHTS = {"center": 0.3, "spread": 0.5, "div": 2.0}
+DEFAULT_DELTA_MIN = 0.15
+DEFAULT_SPREAD_SCALE = 0.8
 
 # Distances are sqrt(sum of squares + _EPS): finite gradients when two keypoints coincide.
 _EPS = 1e-12
@@ -106,11 +110,11 @@ class GAPLoss(LossModule):
         adapter_network: TensorDictModuleBase | None = None,
         *,
         cameras: Sequence[str] | None = None,
-        lambda_center: float = 0.3,
-        lambda_spread: float = 0.5,
-        lambda_div: float = 2.0,
-        delta_min: float = 0.15,
-        spread_scale: float = 0.8,
+        lambda_center: float = DEFAULT_WEIGHTS["center"],
+        lambda_spread: float = DEFAULT_WEIGHTS["spread"],
+        lambda_div: float = DEFAULT_WEIGHTS["div"],
+        delta_min: float = DEFAULT_DELTA_MIN,
+        spread_scale: float = DEFAULT_SPREAD_SCALE,
         terms: Iterable[str] = GAP_TERMS,
     ):
         super().__init__()

@@ -32,6 +32,12 @@ def _plot(block: Block, banner: bool, path: Path) -> None:
                  color="red" if banner else "black")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best")
+    _save(fig, path)
+
+
+def _save(fig, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     try:
         atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
@@ -65,8 +71,4 @@ def plot_curve(rows: list[dict], task: str, banner: bool, path: Path) -> None:
                  color="red" if banner else "black")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
-    try:
-        atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
-    finally:
-        plt.close(fig)
+    _save(fig, path)
