@@ -11,7 +11,6 @@ evaluation is not redone.
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import time
@@ -210,7 +209,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     from gap_rl.models.adapters.io import load_adapters
     from gap_rl.models.backbones.factory import backbone_meta
     from gap_rl.loops.train_policy import snapshot_path
-    from gap_rl.policy.io import load_policy_weights, policy_meta, save_policy
+    from gap_rl.policy.io import load_policy, load_policy_weights, policy_meta, save_policy
 
     cfg = with_defaults(cfg)
     validate_run(cfg)
@@ -282,11 +281,14 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
         atomic_write_json(eval_file, result)
         return result
 
-    evaluation = evaluate_once(trained, run_dir / "eval.json")
+    # What is evaluated is what was saved: the policy rebuilt from its folder. (Evaluating
+    # the in-memory EMA module straight after training gave 0/20 on Can where the same
+    # weights reloaded gave 2/5 on the same seeds; see docs/results/curve/README.md.)
+    evaluation = evaluate_once(load_policy(run_dir / "policy")[0], run_dir / "eval.json")
     # the training-steps curve: the same evaluation of the EMA snapshots kept on the way
     curve = []
     for step in snapshot_at:
-        snap = load_policy_weights(snapshot_path(run_dir, step), copy.deepcopy(trained))
+        snap = load_policy_weights(snapshot_path(run_dir, step), load_policy(run_dir / "policy")[0])
         res = evaluate_once(snap, run_dir / f"eval_step_{step:07d}.json")
         curve.append({"step": step, **{k: res[k] for k in ("successes", "episodes", "success_rate")}})
     curve.append({"step": steps, **{k: evaluation[k] for k in ("successes", "episodes", "success_rate")}})

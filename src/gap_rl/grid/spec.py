@@ -168,9 +168,10 @@ def matches(cfg: dict, pattern: dict) -> bool:
     A list pattern value matches when the config value equals the list itself (e.g. a
     term subset) or any one of its elements.
     """
+    absent = object()
     for path, want in _flatten(pattern).items():
-        have = get_path(cfg, path, default=_MISSING)
-        if have is _MISSING:
+        have = get_path(cfg, path, default=absent)
+        if have is absent:
             return False
         if _same(have, want):
             continue
