@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import subprocess
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -202,8 +204,6 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     """
     from torchrl.record.loggers.csv import CSVLogger
 
-    from gap_rl.envs import make_env
-    from gap_rl.loops.evaluate import EvalConfig, evaluate_policy
     from gap_rl.loops.pretrain import keypoint_quality
     from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
     from gap_rl.models.adapters.io import load_adapters
@@ -265,31 +265,41 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
 
     ev = cfg["eval"]
 
-    def evaluate_once(policy, eval_file: Path) -> dict:
-        """Evaluate ``policy`` unless ``eval_file`` already holds its result."""
+    def evaluate_once(policy_dir: Path, eval_file: Path) -> dict:
+        """Evaluate the policy saved in ``policy_dir`` unless ``eval_file`` holds its result.
+
+        The evaluation runs in a fresh process (``python -m gap_rl.evaluate``): in the
+        training process, after the demos' cached features were read or a policy was
+        trained, the same saved weights scored 0 on seeds where a fresh process scores
+        2 of 3 (docs/results/curve/README.md); the cause is not found yet.
+        """
         if eval_file.is_file():
             return json.loads(eval_file.read_text())
         t2 = time.perf_counter()
-        env = make_env(cfg["task"], image_size=cfg["data"]["image_size"], max_episode_steps=ev["max_episode_steps"])
-        try:
-            result = evaluate_policy(env, policy, frozen, EvalConfig(
-                episodes=ev["episodes"], seed=ev["seed"], num_inference_steps=ev["num_inference_steps"],
-                execute=cfg["policy"]["execute"]))
-        finally:
-            env.close()
+        cmd = [sys.executable, "-m", "gap_rl.evaluate", "--policy", str(policy_dir), "--task", cfg["task"],
+               "--episodes", str(ev["episodes"]), "--seed", str(ev["seed"]),
+               "--image-size", str(cfg["data"]["image_size"]), "--inference-steps", str(ev["num_inference_steps"]),
+               "--execute", str(cfg["policy"]["execute"]), "--out", str(eval_file)]
+        if ev["max_episode_steps"] is not None:
+            cmd += ["--max-episode-steps", str(ev["max_episode_steps"])]
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode != 0 or not eval_file.is_file():
+            raise RuntimeError(f"evaluation of {policy_dir} failed (exit {done.returncode}):\n{done.stderr[-3000:]}")
+        result = json.loads(eval_file.read_text())
         result["seconds"] = time.perf_counter() - t2
         atomic_write_json(eval_file, result)
         return result
 
-    # What is evaluated is what was saved: the policy rebuilt from its folder. (Evaluating
-    # the in-memory EMA module straight after training gave 0/20 on Can where the same
-    # weights reloaded gave 2/5 on the same seeds; see docs/results/curve/README.md.)
-    evaluation = evaluate_once(load_policy(run_dir / "policy")[0], run_dir / "eval.json")
+    evaluation = evaluate_once(run_dir / "policy", run_dir / "eval.json")
     # the training-steps curve: the same evaluation of the EMA snapshots kept on the way
     curve = []
+    meta = json.loads((run_dir / "policy" / "policy.json").read_text())
     for step in snapshot_at:
-        snap = load_policy_weights(snapshot_path(run_dir, step), load_policy(run_dir / "policy")[0])
-        res = evaluate_once(snap, run_dir / f"eval_step_{step:07d}.json")
+        snap_dir = run_dir / "snapshots" / f"policy_{step:07d}"
+        if not (snap_dir / "policy.json").is_file():
+            snap = load_policy_weights(snapshot_path(run_dir, step), load_policy(run_dir / "policy")[0])
+            save_policy(snap_dir, snap, {**meta, "snapshot_step": step})
+        res = evaluate_once(snap_dir, run_dir / f"eval_step_{step:07d}.json")
         curve.append({"step": step, **{k: res[k] for k in ("successes", "episodes", "success_rate")}})
     curve.append({"step": steps, **{k: evaluation[k] for k in ("successes", "episodes", "success_rate")}})
     timings["eval_s"] = evaluation.get("seconds")
