@@ -35,13 +35,38 @@ def test_keypoint_encoder_is_frozen_and_matches_the_adapters():
     adapters = _adapters()
     enc = KeypointEncoder(adapters)
     enc.train()
-    assert not any(p.requires_grad for p in enc.parameters()) and not enc.adapters.training
+    assert not enc.adapters.training
     td = TensorDict({(c, "features"): torch.randn(2, 8, 5, 5) for c in CAMS}, batch_size=[2])
     out = enc(td.clone())
+    assert out["wrist", "keypoints"].grad_fn is None  # no graph: a rollout cannot train them
+    assert all(p.requires_grad for p in adapters["wrist"].parameters())  # a policy sharing them still trains
     with torch.no_grad():
         assert torch.allclose(out["wrist", "keypoints"], adapters["wrist"](td["wrist", "features"]))
     with pytest.raises(KeyError, match="no entry \\('agentview', 'features'\\)"):
         enc(td.exclude(("agentview", "features")))
+
+
+@pytest.mark.parametrize("kind", ["keypoints", "embedding"])
+def test_policy_encoder_reads_what_the_env_pipeline_writes(kind):
+    """One implementation, two uses: the env's KeypointEncoder + concatenation and the policy's
+    own adapters give the policy the same conditioning."""
+    from gap_rl.policy import ObservationEncoder
+    from gap_rl.transforms import cat_cameras
+
+    torch.manual_seed(0)
+    make = (lambda: KeypointAdapter(8, 4, 8)) if kind == "keypoints" else (lambda: GlobalAvgPool(8, out_dim=6))
+    poolers = {c: make() for c in CAMS}
+    encoder = ObservationEncoder(poolers, history=2, proprio_dim=3)
+    assert encoder.out_key == kind
+    td = TensorDict({(c, "features"): torch.randn(5, 2, 8, 5, 5) for c in CAMS}, batch_size=[5])
+    proprio = torch.randn(5, 2, 3)
+    from_features = encoder(td, proprio)
+    env_side = cat_cameras(CAMS, kind)(KeypointEncoder(poolers, out_key=kind)(td.clone()))
+    from_env = encoder(env_side.select(kind), proprio)  # no features: the joined entry is all it has
+    torch.testing.assert_close(from_env, from_features.detach())
+    assert from_features.shape == (5, encoder.out_dim)
+    with pytest.raises(KeyError, match="no entry \\('agentview', 'features'\\)"):
+        encoder(td.exclude(("agentview", "features")), proprio)
 
 
 @pytest.mark.parametrize("pooler,dim", [(lambda: AttentivePooler(8, num_heads=2, out_dim=12), 12),
@@ -76,3 +101,11 @@ def test_pipeline_on_a_real_task_passes_check_env_specs():
     with torch.no_grad():  # the same keypoints the policy's adapters give on the same features
         again = adapters["wrist"](rollout["next", "wrist", "features"])
     assert torch.allclose(again, rollout["next", "wrist", "keypoints"])
+
+
+def test_policy_encoder_refuses_mixed_pooler_kinds():
+    from gap_rl.policy import ObservationEncoder
+
+    with pytest.raises(ValueError, match="all give keypoints or all vectors"):
+        ObservationEncoder({"agentview": KeypointAdapter(8, 4, 8), "wrist": GlobalAvgPool(8, out_dim=6)},
+                           history=2, proprio_dim=3)

@@ -152,6 +152,9 @@ def test_encoding_at_replan_time_gives_the_same_actions_with_fewer_backbone_call
         encoded = sum(frames_encoded)
         if every_step:
             assert encoded == 2 * 21  # both cameras, reset + 20 steps
+            # the env ran the policy's adapters and joined the cameras: the policy read that entry
+            assert rollout["keypoints"].shape == (20, 2, 8, 2)  # [T, history, 4 + 4 keypoints, xy]
+            torch.testing.assert_close(rollout["keypoints"][:, -1, 4:], rollout["wrist", "keypoints"])  # latest frame
         else:
             assert encoded == 2 * 2 * 3  # both cameras x history 2, at steps 0, 8, 16
             assert ("agentview", "features") not in rollout.keys(True)

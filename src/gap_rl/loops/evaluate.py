@@ -12,7 +12,8 @@ from tqdm.auto import tqdm
 from gap_rl.models.backbones import Backbone
 from gap_rl.policy import DiffusionPolicy
 from gap_rl.policy.actor import DiffusionChunkActor, RecedingHorizonActor, receding_horizon_actor
-from gap_rl.transforms import VFMEncoder
+from gap_rl.transforms import KeypointEncoder, VFMEncoder
+from gap_rl.transforms.keypoints import KEYPOINTS, cat_cameras
 from gap_rl.transforms.history import frame_history
 
 
@@ -31,25 +32,28 @@ class EvalConfig:
 
 def policy_env(base_env, policy: DiffusionPolicy, backbone: Backbone | None, *, keep_pixels: bool = False,
                encode_every_step: bool = True) -> TransformedEnv:
-    """``TransformedEnv(env, InitTracker ▸ VFMEncoder ▸ frame history)`` for ``policy``.
+    """``TransformedEnv(env, InitTracker ▸ VFMEncoder ▸ KeypointEncoder ▸ CatKeypoints ▸ history)``.
 
-    ``backbone=None`` for end-to-end policies, which read the frames themselves.
-    ``keep_pixels`` keeps the camera images in the rollout (for videos).
-    ``encode_every_step=False`` leaves the backbone out: the history is kept on the
-    camera images and the actor encodes it (:func:`policy_actor` with the same flag).
+    The policy's own adapters run in the env and the policy reads the joined keypoints
+    (or pooled vectors) the pipeline writes. ``backbone=None`` for end-to-end policies,
+    which read the frames themselves. ``keep_pixels`` keeps the camera images in the
+    rollout (for videos). ``encode_every_step=False`` leaves the backbone and adapters out:
+    the history is kept on the camera images and the actor encodes it
+    (:func:`policy_actor` with the same flag).
     """
     enc = policy.encoder
     steps = [InitTracker()]
-    history_key = enc.in_key
+    history = [((cam, enc.in_key), 3) for cam in enc.cameras]
     if enc.in_key == "features":
         if backbone is None:
             raise ValueError("a policy on features needs the frozen backbone")
         if encode_every_step:
-            steps.append(VFMEncoder(backbone, enc.cameras, keep_pixels=keep_pixels))
+            steps += [VFMEncoder(backbone, enc.cameras, keep_pixels=keep_pixels),
+                      KeypointEncoder(dict(enc.poolers), out_key=enc.out_key), cat_cameras(enc.cameras, enc.out_key)]
+            history = [(enc.out_key, 2 if enc.out_key == KEYPOINTS else 1)]
         else:
-            history_key = "pixels"
-    keys = [((cam, history_key), 3) for cam in enc.cameras] + [(enc.proprio_key, 1)]
-    steps.append(frame_history(keys, enc.history))
+            history = [((cam, "pixels"), 3) for cam in enc.cameras]
+    steps.append(frame_history(history + [(enc.proprio_key, 1)], enc.history))
     return TransformedEnv(base_env, Compose(*steps))
 
 

@@ -8,7 +8,7 @@ from torch import nn
 
 from gap_rl.models.backbones.base import images_from_pixels
 from gap_rl.models.unet1d import ConditionalUnet1D
-from gap_rl.transforms.keypoints import apply_adapters
+from gap_rl.transforms.keypoints import apply_adapters, cat_cameras, output_leaf
 from gap_rl.policy.normalizer import MinMaxNormalizer
 
 
@@ -26,12 +26,17 @@ class EndToEndEncoder(nn.Module):
 
 
 class ObservationEncoder(nn.Module):
-    """Per-camera pooler outputs over the history, flattened and joined with proprio.
+    """Per-camera adapters, their outputs joined across cameras, flattened with proprio.
 
     Reads ``(cam, in_key)`` ``[B, history, C, h, w]`` (features, or pixels when a
     camera's module starts with a trainable backbone) and ``proprio_key``
     ``[B, history, D]`` (already normalised); returns ``[B, history * (sum flat + D)]``.
-    Each camera has its own module, as in the paper (§IV).
+    Each camera has its own module, as in the paper (§IV). The adapters run as TensorDict
+    modules (:func:`~gap_rl.transforms.keypoints.adapter_modules`) and their outputs are
+    joined at ``out_key`` (``"keypoints"`` ``[B, history, sum K, 2]`` for keypoint adapters,
+    ``"embedding"`` for vector poolers) by the same concatenation the env pipeline uses. When
+    the input already holds ``out_key`` (an env with ``KeypointEncoder`` and ``CatKeypoints``
+    in its transforms), that entry is read instead.
     """
 
     def __init__(
@@ -49,20 +54,29 @@ class ObservationEncoder(nn.Module):
         self.history = history
         self.in_key = in_key
         self.proprio_key = proprio_key
+        leaves = {output_leaf(p) for p in poolers.values()}
+        if len(leaves) != 1:
+            raise ValueError(f"ObservationEncoder: the cameras' poolers must all give keypoints or all vectors, "
+                             f"got {sorted(leaves)}")
+        self.out_key = leaves.pop()
         per_step = sum(p.flat_dim for p in poolers.values()) + proprio_dim
         self.out_dim = history * per_step
 
+    def pooled(self, td: TensorDictBase) -> torch.Tensor:
+        """The joined per-camera outputs ``[B, history, ...]``, computed unless already in ``td``."""
+        if self.out_key not in td.keys():
+            inputs = [(cam, self.in_key) for cam in self.cameras]
+            td = apply_adapters(self.poolers, td.select(*inputs, strict=False), self.in_key, self.out_key)
+            td = cat_cameras(self.cameras, self.out_key)(td)
+        joined = td.get(self.out_key)
+        if joined.shape[1] != self.history:
+            raise ValueError(f"ObservationEncoder: {self.out_key!r} has history {joined.shape[1]}, "
+                             f"expected {self.history}")
+        return joined
+
     def forward(self, td: TensorDictBase, proprio: torch.Tensor) -> torch.Tensor:
-        inputs = [(cam, self.in_key) for cam in self.cameras]
-        for key in inputs:
-            x = td.get(key)
-            if x.shape[1] != self.history:
-                raise ValueError(f"ObservationEncoder: {key!r} has history {x.shape[1]}, expected {self.history}")
-        # the same per-camera step as the env's KeypointEncoder transform, on a shallow copy
-        pooled = apply_adapters(self.poolers, td.select(*inputs), self.in_key, "pooled")
-        parts = [pooled.get((cam, "pooled")).flatten(2) for cam in self.cameras]
-        parts.append(proprio)
-        return torch.cat(parts, dim=-1).flatten(1)
+        pooled = self.pooled(td)
+        return torch.cat([pooled.flatten(2), proprio], dim=-1).flatten(1)
 
 
 class DiffusionPolicy(nn.Module):

@@ -1,4 +1,4 @@
-"""The GAP adapter and the two-camera concatenation as TorchRL transforms.
+"""The GAP adapter and the two-camera concatenation as TorchRL transforms and modules.
 
 ``KeypointEncoder`` runs each camera's adapter on that camera's frozen-backbone
 features; ``CatKeypoints`` joins the cameras' keypoints in a fixed order. With
@@ -8,8 +8,9 @@ ordinary composition::
     TransformedEnv(env, Compose(VFMEncoder(backbone, cams), KeypointEncoder(adapters),
                                 CatKeypoints(cams)))
 
-The policy's :class:`~gap_rl.policy.ObservationEncoder` applies the same adapters with
-the same function (:func:`apply_adapters`) while it trains them.
+The policy's :class:`~gap_rl.policy.ObservationEncoder` trains the same adapters as
+TensorDict modules (:func:`adapter_modules`, the function the transform runs too) and
+joins them with the same concatenation (:func:`cat_cameras`), then reads the joined key.
 """
 
 from __future__ import annotations
@@ -18,31 +19,50 @@ from collections.abc import Mapping, Sequence
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import CatTensors, Transform
 
+#: the leaf an adapter writes under its camera: keypoints ``[..., K, 2]`` or a vector ``[..., D]``
+KEYPOINTS, EMBEDDING = "keypoints", "embedding"
+
+
+def output_leaf(adapter: nn.Module) -> str:
+    """``"keypoints"`` for modules that return ``[..., K, 2]`` (they have ``num_keypoints``),
+    ``"embedding"`` for the vector poolers (AFA, average pooling). A module that wraps a
+    pooler (the end-to-end encoder's ``.pooler``) answers for its pooler."""
+    adapter = getattr(adapter, "pooler", adapter)
+    return KEYPOINTS if hasattr(adapter, "num_keypoints") else EMBEDDING
+
+
+def adapter_modules(adapters: Mapping[str, nn.Module], in_key: NestedKey = "features",
+                    out_key: NestedKey = KEYPOINTS) -> TensorDictSequential:
+    """Each camera's adapter as a ``TensorDictModule`` ``(cam, in_key) -> (cam, out_key)``,
+    composed in the mapping's order. Adapters take any leading dims."""
+    return TensorDictSequential(*[
+        TensorDictModule(adapter, in_keys=[(cam, in_key)], out_keys=[(cam, out_key)])
+        for cam, adapter in adapters.items()
+    ])
+
 
 def apply_adapters(adapters: Mapping[str, nn.Module], td: TensorDictBase, in_key: NestedKey,
                    out_key: NestedKey) -> TensorDictBase:
-    """Write ``(cam, out_key) = adapters[cam]((cam, in_key))`` for every camera, in place.
-
-    Adapters take any leading dims (``[..., C, h, w]`` -> ``[..., K, 2]`` or ``[..., D]``).
-    """
-    for cam, adapter in adapters.items():
-        key = (cam, in_key)
-        if key not in td.keys(include_nested=True):
-            raise KeyError(f"no entry {key!r} to run camera {cam!r}'s adapter on")
-        td.set((cam, out_key), adapter(td.get(key)))
-    return td
+    """Write ``(cam, out_key) = adapters[cam]((cam, in_key))`` for every camera, in place."""
+    present = td.keys(include_nested=True)
+    for cam in adapters:
+        if (cam, in_key) not in present:
+            raise KeyError(f"no entry {(cam, in_key)!r} to run camera {cam!r}'s adapter on")
+    return adapter_modules(adapters, in_key, out_key)(td)
 
 
 class KeypointEncoder(Transform):
     """Per-camera adapters on frozen features: ``(cam, in_key) -> (cam, out_key)``.
 
-    Inside an env the adapters are frozen and in eval mode (a rollout never trains
-    them). Keypoint adapters write ``[..., K, 2]``; the baselines' poolers (AFA, average
+    Inside an env the adapters are frozen: they run in eval mode and without autograd, so a
+    rollout never trains them (their ``requires_grad`` is left as the caller set it: the
+    policy may share these modules and keep training them). Keypoint adapters write ``[..., K, 2]``; the baselines' poolers (AFA, average
     pooling) can be used the same way with a vector ``out_key`` such as ``"embedding"``.
     The observation spec gains each output's shape, probed once from the input spec.
 
@@ -57,7 +77,7 @@ class KeypointEncoder(Transform):
         cams = list(adapters)
         super().__init__(in_keys=[(c, in_key) for c in cams], out_keys=[(c, out_key) for c in cams])
         self.adapters = nn.ModuleDict({c: adapters[c] for c in cams})
-        self.adapters.requires_grad_(False).eval()
+        self.adapters.eval()
         self.cameras = cams
         self.in_leaf, self.out_leaf = in_key, out_key
 
@@ -102,3 +122,13 @@ class CatKeypoints(CatTensors):
         super().__init__(in_keys=[(c, in_key) for c in cameras], out_key=out_key, dim=-2, del_keys=False,
                          sort=False)
         self.cameras = cameras
+
+
+def cat_cameras(cameras: Sequence[str], leaf: str = KEYPOINTS, out_key: NestedKey | None = None) -> CatTensors:
+    """The cameras' ``leaf`` entries joined in camera order at ``out_key`` (default: ``leaf``):
+    :class:`CatKeypoints` for keypoints, a concatenation on the last dim for vectors."""
+    out_key = leaf if out_key is None else out_key
+    if leaf == KEYPOINTS:
+        return CatKeypoints(cameras, in_key=leaf, out_key=out_key)
+    cameras = list(cameras)
+    return CatTensors(in_keys=[(c, leaf) for c in cameras], out_key=out_key, dim=-1, del_keys=False, sort=False)
