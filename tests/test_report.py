@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -181,3 +182,34 @@ def test_paper_results_transcription_is_consistent():
     sc15 = max(per_task_rows["stack_cube"], key=lambda r: r["results"]["stack_cube"][15][0])
     assert sc15["match"]["method"] == "e2e"
     assert len(paper["tables"]["loss"]["rows"]) == 7
+
+
+def _with_episodes(root: Path, method: str, seed: int, successes, episode_seeds):
+    cfg = make_cfg("can", method, "vc1", 30, seed)
+    rid = write_result(root, cfg, sum(successes) / len(successes))
+    path = root / rid / "result.json"
+    record = json.loads(path.read_text())
+    record["metrics"]["evaluation"] = {"episode_success": [bool(x) for x in successes], "seeds": list(episode_seeds)}
+    atomic_write_json(path, record)
+
+
+@pytest.mark.parametrize("same_episodes", [True, False])
+def test_difference_is_paired_only_when_seeds_and_episodes_match(tmp_path, same_episodes):
+    from gap_rl.grid.report.tables import difference_rows
+
+    rng = np.random.default_rng(0)
+    for seed in range(3):
+        hard = rng.random(30) < 0.4
+        _with_episodes(tmp_path, "ss", seed, ~hard & (rng.random(30) < 0.8), range(100, 130))
+        _with_episodes(tmp_path, "gap", seed, ~hard, range(100, 130) if same_episodes else range(200, 230))
+    (diff,) = difference_rows(build_tables(results_of(tmp_path)))
+    assert diff["label"] == "GAP (VC-1)" and diff["reference"] == "VC-1 + SS" and diff["difference"] > 0
+    assert diff["paired"] is same_episodes
+    half = (diff["high"] - diff["low"]) / 2
+    if same_episodes:
+        assert half < diff["unpaired_half_width"]
+    else:
+        assert half == pytest.approx(diff["unpaired_half_width"])
+    make_report(tmp_path)
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert ("| GAP (VC-1) − VC-1 + SS |" in md) and (("| yes |" in md) is same_episodes)

@@ -5,6 +5,11 @@ A run's outcome is a list of per-episode successes; a method's result in one gri
 cell is the list of its runs (one per seed). Seeds differ in training, episodes in
 the initial state, so the difference's interval resamples both: seeds with
 replacement, then episodes with replacement within each drawn seed.
+
+When both methods were trained with the same seeds and evaluated on the same seeded
+episodes (the grid's default), the difference is *paired*: one draw of seeds and one
+draw of episodes serve both methods, so what every method finds hard (an episode's
+initial state, a seed's data order) cancels instead of widening the interval.
 """
 
 from __future__ import annotations
@@ -49,13 +54,40 @@ def _bootstrap_rates(runs: Sequence[Sequence[bool]], draws: int, rng: np.random.
     return totals / counts
 
 
+def _paired_differences(runs_a, runs_b, draws: int, rng: np.random.Generator) -> np.ndarray:
+    """Replicates of the pooled difference with shared draws: ``runs_a[i][j]`` and
+    ``runs_b[i][j]`` are the same training seed ``i`` and the same episode ``j``."""
+    a, b = np.asarray(runs_a, dtype=float), np.asarray(runs_b, dtype=float)
+    if a.ndim != 2 or a.shape != b.shape or a.size == 0:
+        raise ValueError(f"paired bootstrap: both methods need the same seeds x episodes, got "
+                         f"{[len(r) for r in runs_a]} and {[len(r) for r in runs_b]}")
+    seeds, episodes = a.shape
+    diff = np.empty(draws)
+    for start in range(0, draws, 1000):  # chunks keep the [draws, seeds, episodes] index small
+        n = min(1000, draws - start)
+        s = rng.integers(0, seeds, size=(n, seeds, 1))
+        e = rng.integers(0, episodes, size=(n, 1, episodes))
+        diff[start:start + n] = (a[s, e] - b[s, e]).mean(axis=(1, 2))
+    return diff
+
+
 def bootstrap_difference(runs_a: Sequence[Sequence[bool]], runs_b: Sequence[Sequence[bool]], *,
-                         draws: int = 10_000, seed: int = 0, level: float = 0.95) -> dict:
-    """Pooled success of ``a`` minus that of ``b`` with a percentile bootstrap interval."""
+                         paired: bool = False, draws: int = 10_000, seed: int = 0, level: float = 0.95) -> dict:
+    """Pooled success of ``a`` minus that of ``b`` with a percentile bootstrap interval.
+
+    ``paired``: run ``i`` of both lists shares its training seed and its episodes' seeds
+    (see the module docstring); otherwise the two methods are resampled independently.
+    """
     rng = np.random.default_rng(seed)
-    diff = _bootstrap_rates(runs_a, draws, rng) - _bootstrap_rates(runs_b, draws, rng)
+    if paired:
+        diff = _paired_differences(runs_a, runs_b, draws, rng)
+        method = ("paired percentile bootstrap: the same training seeds and evaluation episodes for both "
+                  "methods; seeds, then episodes, resampled with replacement, one draw for both methods")
+    else:
+        diff = _bootstrap_rates(runs_a, draws, rng) - _bootstrap_rates(runs_b, draws, rng)
+        method = "percentile bootstrap: seeds resampled with replacement, then episodes within each seed"
     observed = (sum(map(sum, runs_a)) / sum(map(len, runs_a))) - (sum(map(sum, runs_b)) / sum(map(len, runs_b)))
     tail = (1 - level) / 2
     lo, hi = np.quantile(diff, [tail, 1 - tail])
     return {"difference": float(observed), "low": float(lo), "high": float(hi), "level": level, "draws": draws,
-            "method": "percentile bootstrap: seeds resampled with replacement, then episodes within each seed"}
+            "paired": paired, "method": method}

@@ -148,11 +148,15 @@ def _md_intervals(blocks, banner) -> list[str]:
     out.append("")
     diffs = difference_rows(blocks)
     if diffs:
+        methods = sorted({d["method"] for d in diffs})
         out += ["### Difference to the from-scratch adapter (ss)", "",
-                f"{diffs[0]['method']} ({diffs[0]['draws']:,} draws, 95% percentile interval).", "",
-                "| Task | N | Method − reference | difference | 95% interval | half-width |", "|---|---|---|---|---|---|"]
+                "; ".join(methods) + f" ({diffs[0]['draws']:,} draws, 95% percentile interval). The last column "
+                "is the half-width of the unpaired two-level bootstrap (each method resampled on its own).", "",
+                "| Task | N | Method − reference | difference | 95% interval | half-width | paired | "
+                "unpaired half-width |", "|---|---|---|---|---|---|---|---|"]
         out += [f"| {d['task']} | {d['num_demos']} | {d['label']} − {d['reference']} | {d['difference']:+.3f} | "
-                f"[{d['low']:+.3f}, {d['high']:+.3f}] | ±{(d['high'] - d['low']) / 2:.3f} |" for d in diffs]
+                f"[{d['low']:+.3f}, {d['high']:+.3f}] | ±{(d['high'] - d['low']) / 2:.3f} | "
+                f"{'yes' if d['paired'] else 'no'} | ±{d['unpaired_half_width']:.3f} |" for d in diffs]
         out.append("")
     return out
 

@@ -112,6 +112,7 @@ class Cell:
     seeds: list
     paper: tuple | None = None  # (mean, std|None, table, label)
     outcomes: list = field(default_factory=list)  # per seed: the episodes' successes (when recorded)
+    episode_seeds: list = field(default_factory=list)  # per seed: the evaluation episodes' env seeds
 
     @property
     def mean(self) -> float:
@@ -184,6 +185,7 @@ def build_tables(results: list[dict], paper: dict | None = None, paper_tables: l
                 episodes = ((r.get("metrics") or {}).get("evaluation") or {}).get("episode_success")
                 if episodes is not None:
                     cell.outcomes.append([bool(e) for e in episodes])
+                    cell.episode_seeds.append(((r.get("metrics") or {}).get("evaluation") or {}).get("seeds"))
             rep = sorted(rs, key=lambda r: str(r["config"].get("seed")))[0]["config"]
             for n, cell in cells.items():
                 cell.paper = _paper_value(rep, task, n, paper, paper_tables)
@@ -275,9 +277,16 @@ def interval_rows(blocks: list[Block]) -> list[IntervalRow]:
     return out
 
 
+def _paired(cell: Cell, base: Cell) -> bool:
+    """Both cells trained on the same seeds and evaluated every seed on the same episodes."""
+    return (cell.seeds == base.seeds and len(cell.outcomes) == len(cell.seeds) == len(base.outcomes)
+            and all(s is not None for s in cell.episode_seeds) and cell.episode_seeds == base.episode_seeds)
+
+
 def difference_rows(blocks: list[Block], reference: str = "ss") -> list[dict]:
     """Every other method's pooled success minus the ``reference`` method's, per cell,
-    with a 95% two-level bootstrap interval (see :mod:`gap_rl.grid.stats`)."""
+    with a 95% two-level bootstrap interval (see :mod:`gap_rl.grid.stats`): paired when
+    both share seeds and episodes, with the unpaired interval's half-width beside it."""
     out = []
     for b in blocks:
         refs = [row for row in b.rows if row.config.get("method") == reference]
@@ -292,8 +301,10 @@ def difference_rows(blocks: list[Block], reference: str = "ss") -> list[dict]:
                 cell = row.cells.get(col)
                 if row is ref or cell is None or not cell.outcomes:
                     continue
-                diff = bootstrap_difference(cell.outcomes, base.outcomes)
-                out.append({"task": b.task, "num_demos": col, "label": row.label, "reference": ref.label, **diff})
+                diff = bootstrap_difference(cell.outcomes, base.outcomes, paired=_paired(cell, base))
+                unpaired = diff if not diff["paired"] else bootstrap_difference(cell.outcomes, base.outcomes)
+                out.append({"task": b.task, "num_demos": col, "label": row.label, "reference": ref.label, **diff,
+                            "unpaired_half_width": (unpaired["high"] - unpaired["low"]) / 2})
     return out
 
 
