@@ -6,7 +6,9 @@
 `speed`: env.step() calls/s with both cameras at --image-size, with and without
 masks, stepping the scripted expert's actions (expert planning time excluded).
 `success`: scripted-expert success over seeds 0..N-1 (images do not influence the
-experts, so a small --image-size only saves rendering time).
+experts, so a small --image-size only saves rendering time). Success is the env's own
+check. Experts that report ``milestones`` (e.g. tool_hang: frame grasped / upright /
+inserted, tool grasped / hung) also get a table of how many episodes reached each one.
 """
 
 import argparse
@@ -46,21 +48,43 @@ def speed(task, image_size, masks, steps):
                 steps_per_s=round(n / t_step, 2), reset_s=round(t_reset / resets, 3))
 
 
+def phase_table(task, reached, wins):
+    """Markdown table: episodes that reached each expert milestone, then env success."""
+    n = len(wins)
+    lines = [f"phases reached ({task}, {n} seeds):", "| phase | episodes | seeds that missed it |", "|---|---|---|"]
+    for name in reached[0] if reached else ():
+        missed = [s for s, r in enumerate(reached) if not r[name]]
+        lines.append(f"| {name} | {n - len(missed)}/{n} | {missed if missed else '-'} |")
+    missed = [s for s, w in enumerate(wins) if not w]
+    lines.append(f"| success (env check) | {n - len(missed)}/{n} | {missed if missed else '-'} |")
+    return "\n".join(lines)
+
+
 def success(task, seeds, image_size):
     env = make_env(task, image_size=image_size, masks=False)
     expert = make_expert(task, env)
-    wins, lengths, t0 = [], [], time.perf_counter()
+    wins, lengths, reached, t0 = [], [], [], time.perf_counter()
     for s in range(seeds):
         traj, ok = run_episode(env, expert, seed=s)
         wins.append(bool(ok))
         lengths.append(int(traj.shape[0]))
-        print(json.dumps(dict(task=task, seed=s, success=ok, steps=lengths[-1])), flush=True)
+        line = dict(task=task, seed=s, success=ok, steps=lengths[-1])
+        milestones = getattr(expert, "milestones", None)
+        if milestones:
+            reached.append(dict(milestones))
+            line["reached"] = [k for k, v in milestones.items() if v]
+        print(json.dumps(line), flush=True)
     env.close()
     ok_len = [n for n, w in zip(lengths, wins) if w]
-    return dict(task=task, seeds=seeds, successes=sum(wins),
-                mean_steps_success=round(sum(ok_len) / max(len(ok_len), 1), 1),
-                failed_seeds=[s for s, w in enumerate(wins) if not w],
-                wall_s=round(time.perf_counter() - t0, 1))
+    if reached:
+        print(phase_table(task, reached, wins), flush=True)
+    out = dict(task=task, seeds=seeds, successes=sum(wins),
+               mean_steps_success=round(sum(ok_len) / max(len(ok_len), 1), 1),
+               failed_seeds=[s for s, w in enumerate(wins) if not w],
+               wall_s=round(time.perf_counter() - t0, 1))
+    if reached:
+        out["phases"] = {k: sum(r[k] for r in reached) for k in reached[0]}
+    return out
 
 
 def main():
