@@ -15,6 +15,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
+from gap_rl.devices import AUTOCAST_CHOICES, DeviceError, check_device_name
 from gap_rl.objectives.gap import DEFAULT_DELTA_MIN, DEFAULT_SPREAD_SCALE, DEFAULT_WEIGHTS, GAP_TERMS
 
 
@@ -85,6 +86,8 @@ class EvalSettings:
     seed: int = 100_000
     num_inference_steps: int = 10
     max_episode_steps: int | None = None  # None: the task's limit
+    num_envs: int = 1  # episodes run side by side (batched policy calls); the same seeded episodes as 1
+    parallel_envs: bool = False  # num_envs > 1: one worker process per env (ParallelEnv) rather than one process
 
 
 @dataclass
@@ -96,6 +99,8 @@ class RunConfig:
     weights: str | None = None  # None = random init (reported), "pretrained", or a checkpoint path
     backbone_kwargs: dict = field(default_factory=dict)  # passed to the backbone's class
     init_seed: int = 0  # random-init backbones are built under this seed
+    backbone_autocast: str | None = None  # None (full precision) or "bf16": changes the features, so it is keyed
+    device: str = "auto"  # where the models run (auto | cpu | cuda | cuda:N); not part of any key
     seed: int = 0
     data: DataConfig = field(default_factory=DataConfig)
     proxy: ProxyConfig = field(default_factory=ProxyConfig)
@@ -126,7 +131,7 @@ class RunConfig:
                     "policy.execute": self.policy.execute, "policy.step_embed_dim": self.policy.step_embed_dim,
                     "train.batch_size": self.train.batch_size, "train.lr": self.train.lr,
                     "train.checkpoint_every": self.train.checkpoint_every, "eval.episodes": self.eval.episodes,
-                    "eval.num_inference_steps": self.eval.num_inference_steps}
+                    "eval.num_inference_steps": self.eval.num_inference_steps, "eval.num_envs": self.eval.num_envs}
         for key, value in positive.items():
             if not value > 0:
                 raise ConfigError(f"run config {key!r}: must be > 0, got {value!r}")
@@ -153,6 +158,12 @@ class RunConfig:
         if not 0 < self.num_demos <= self.data.total_demos:
             raise ConfigError(f"run config 'num_demos': {self.num_demos} demos asked but data.total_demos is "
                               f"{self.data.total_demos}")
+        try:
+            check_device_name(self.device)
+        except DeviceError as err:
+            raise ConfigError(f"run config 'device': {err}") from None
+        if self.backbone_autocast not in AUTOCAST_CHOICES:
+            raise ConfigError(f"run config 'backbone_autocast': expected null or 'bf16', got {self.backbone_autocast!r}")
         bad = [t for t in self.proxy.terms if t not in GAP_TERMS]
         if bad or not self.proxy.terms:
             raise ConfigError(f"run config 'proxy.terms': {self.proxy.terms} must be a non-empty subset of {GAP_TERMS}")

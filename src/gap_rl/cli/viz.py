@@ -20,6 +20,8 @@ from pathlib import Path
 
 import torch
 
+from gap_rl.cli._common import add_device_arg
+
 RANDOM_BANNER = "!" * 78
 
 
@@ -44,7 +46,7 @@ def _add_adapter_args(p: argparse.ArgumentParser, allow_random: bool = True) -> 
     g.add_argument("--backbone-kwargs", type=json.loads, default={"stages": 3},
                    help='random adapter only: JSON kwargs for the backbone (default {"stages": 3})')
     g.add_argument("--keypoints-per-entity", type=int, default=4, help="random adapter only (default 4)")
-    g.add_argument("--device", default="auto", help="'auto' (cuda when available), 'cpu', 'cuda', ...")
+    add_device_arg(g)
     g.add_argument("--chunk-size", type=int, default=32, help="frames per backbone batch (default 32)")
 
 
@@ -121,24 +123,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _device(name: str) -> str:
-    if name == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    return name
-
-
 def _announce_random(kind: str) -> None:
     print(f"{RANDOM_BANNER}\n!! NOTE: {kind} is RANDOMLY INITIALISED. The keypoints drawn are NOT GAP-pretrained\n"
           f"!! and mean nothing; this only checks the pipeline end to end.\n{RANDOM_BANNER}", file=sys.stderr)
 
 
 def _predictor(args, clip):
+    from gap_rl.devices import resolve_device
     from gap_rl.viz.predictor import KeypointPredictor
     from gap_rl.viz.render import clip_entities
 
     cameras = clip.cameras
 
-    device = _device(args.device)
+    device = resolve_device(args.device)
     if getattr(args, "random_adapter", False):
         _announce_random("the keypoint adapter")
         entities = clip_entities(clip, None)
