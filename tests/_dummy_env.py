@@ -29,11 +29,14 @@ class TwoCameraEnv(EnvBase):
             self.observation_spec["success"] = Binary(n=1, shape=(1,), dtype=torch.bool)
 
     def _obs(self) -> TensorDict:
+        # explicit devices: the device tests run stages under torch.set_default_device("meta")
         images = {
-            cam: {"pixels": torch.randint(0, 256, (self.size, self.size, 3), dtype=torch.uint8, generator=self.rng)}
+            cam: {"pixels": torch.randint(0, 256, (self.size, self.size, 3), dtype=torch.uint8, generator=self.rng,
+                                          device="cpu")}
             for cam in self.cameras
         }
-        return TensorDict({**images, "observation": torch.randn(9, generator=self.rng)}, batch_size=[])
+        return TensorDict({**images, "observation": torch.randn(9, generator=self.rng, device="cpu")},
+                          batch_size=[], device="cpu")
 
     def _reset(self, tensordict=None):
         self.t = 0
@@ -55,3 +58,8 @@ class TwoCameraEnv(EnvBase):
 
     def _set_seed(self, seed):
         self.rng = torch.Generator().manual_seed(seed if seed is not None else 0)
+
+    def set_seed(self, seed=None, static_seed=False):
+        # as SimTaskEnv: consecutive seeds for the envs of a batched env
+        self._set_seed(seed)
+        return seed if seed is None or static_seed else seed + 1

@@ -23,6 +23,7 @@ import torch
 
 from gap_rl.atomic import atomic_write_json
 from gap_rl.config import RunConfig
+from gap_rl.devices import device_record, resolve_device
 from gap_rl.filelock import exclusive_lock
 from gap_rl.loops.datasets import CAMERAS, demos_with_features, mask_entities, policy_inputs, select_entities
 from gap_rl.methods import (
@@ -41,6 +42,7 @@ class Artifact:
     key: str
     config: dict = field(hash=False, compare=False)
     depends: tuple[str, ...] = ()
+    device: str = field(default="auto", compare=False)  # where it is built: not part of the key
 
 
 def _key(kind: str, config: dict) -> str:
@@ -49,8 +51,11 @@ def _key(kind: str, config: dict) -> str:
 
 
 def _backbone_cfg(cfg: dict) -> dict:
+    """The backbone settings; bf16 autocast joins them (and the keys built from them) only when set,
+    so full-precision artefacts keep the keys they always had."""
+    autocast = {"autocast": cfg["backbone_autocast"]} if cfg.get("backbone_autocast") else {}
     return {"name": cfg["backbone"], "weights": cfg["weights"], "init_seed": cfg["init_seed"],
-            **cfg["backbone_kwargs"]}
+            **cfg["backbone_kwargs"], **autocast}
 
 
 def validate_run(cfg: dict) -> None:
@@ -107,7 +112,7 @@ def shared_artifacts(cfg: dict) -> list[Artifact]:
                   "proxy": {k: v for k, v in proxy.items() if k != "task"}}
         if kind == "proxy_policy_adapter":
             config["policy"] = cfg["policy"]
-        out += [demos, Artifact(kind, _key(kind, config), config, (demos.key,))]
+        out += [demos, Artifact(kind, _key(kind, config), config, (demos.key,), device=cfg["device"])]
     return out
 
 
@@ -148,20 +153,21 @@ def build_artifact(artifact: Artifact, shared_dir: Path) -> Path:
                 raise RuntimeError(f"demo collection for {c['task']} incomplete: {report.summary()}")
             return path
         demos_path = next(p for p in (shared_dir / "demos").glob(f"*-{c['demos']}.hdf5"))
+        device = resolve_device(artifact.device)
         if artifact.kind == "gap_adapter":
-            _pretrain_gap_artifact(c, demos_path, path, shared_dir)
+            _pretrain_gap_artifact(c, demos_path, path, shared_dir, device=device)
         elif artifact.kind == "proxy_policy_adapter":
-            _pretrain_policy_artifact(c, demos_path, path, shared_dir)
+            _pretrain_policy_artifact(c, demos_path, path, shared_dir, device=device)
         else:
             raise ValueError(f"unknown artifact kind {artifact.kind!r}")
     return path
 
 
-def _pretrain_gap_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Path) -> None:
+def _pretrain_gap_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Path, device=None) -> None:
     from gap_rl.loops.pretrain import PretrainConfig, pretrain_gap
     from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
 
-    backbone = backbone_from_config(c["backbone"])
+    backbone = backbone_from_config(c["backbone"], device=device)
     episodes = demos_with_features(demos_path, backbone, shared_dir / "features")
     p, a = c["proxy"], c["adapter"]
     entities = select_entities(episodes, mask_entities(demos_path), p.get("entities"))
@@ -170,16 +176,16 @@ def _pretrain_gap_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Pat
                          learnable_temperature=a["learnable_temperature"], lambda_center=p["lambda_center"],
                          lambda_spread=p["lambda_spread"], lambda_div=p["lambda_div"], delta_min=p["delta_min"],
                          spread_scale=p["spread_scale"], seed=p["seed"], cameras=list(CAMERAS))
-    pretrain_gap(episodes, entities, out, cfg, backbone_meta=backbone_meta(c["backbone"], backbone))
+    pretrain_gap(episodes, entities, out, cfg, backbone_meta=backbone_meta(c["backbone"], backbone), device=device)
 
 
-def _pretrain_policy_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Path) -> None:
+def _pretrain_policy_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Path, device=None) -> None:
     """Table IV's baseline: the adapter trained with the action loss on the proxy demos."""
     from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
     from gap_rl.models.adapters.io import adapter_spec, save_adapters
     from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
 
-    backbone = backbone_from_config(c["backbone"])
+    backbone = backbone_from_config(c["backbone"], device=device)
     episodes = demos_with_features(demos_path, backbone, shared_dir / "features", masks=False)
     channels = episodes[0].get((CAMERAS[0], "features")).shape[-3]
     torch.manual_seed(c["proxy"]["seed"])
@@ -187,7 +193,7 @@ def _pretrain_policy_artifact(c: dict, demos_path: Path, out: Path, shared_dir: 
     policy = build_policy(pooler, cameras=CAMERAS, channels=channels, proprio_dim=episodes[0]["observation"].shape[-1],
                           action_dim=episodes[0]["action"].shape[-1], adapter_cfg=c["adapter"], policy_cfg=c["policy"])
     summary = train_policy(episodes, policy, out, PolicyTrainConfig(steps=c["proxy"]["policy_steps"],
-                                                                     seed=c["proxy"]["seed"]))
+                                                                     seed=c["proxy"]["seed"]), device=device)
     trained = summary["ema_policy"].encoder.poolers
     save_adapters(out / "adapter", {cam: trained[cam] for cam in CAMERAS}, {
         **adapter_spec(trained[CAMERAS[0]]),
@@ -213,6 +219,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
 
     cfg = with_defaults(cfg)
     validate_run(cfg)
+    device = resolve_device(cfg["device"])
     run_dir, shared_dir = Path(run_dir), Path(shared_dir)
     timings = {}
     t0 = time.perf_counter()
@@ -226,7 +233,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     e2e = method.trains_backbone
     episodes, channels, frozen, backbones, bb_cfg = policy_inputs(
         cfg["method"], _backbone_cfg(cfg), target, shared_dir / "features", num_demos=cfg["num_demos"],
-        masks=True)  # target demos carry masks: the keypoint metrics use them
+        masks=True, device=device)  # target demos carry masks: the keypoint metrics use them
     reference = backbones[CAMERAS[0]] if e2e else frozen
     provenance = reference.provenance
     pretrained = None
@@ -254,7 +261,8 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     train_cfg = PolicyTrainConfig(steps=steps, batch_size=tr["batch_size"], lr=tr["lr"],
                                   checkpoint_every=tr["checkpoint_every"], ema_decay=tr["ema_decay"], seed=cfg["seed"],
                                   snapshot_at=tuple(snapshot_at))
-    summary = train_policy(episodes, policy, run_dir, train_cfg, logger=CSVLogger("train", log_dir=str(run_dir)))
+    summary = train_policy(episodes, policy, run_dir, train_cfg, logger=CSVLogger("train", log_dir=str(run_dir)),
+                           device=device)
     timings["train_s"] = time.perf_counter() - t1
     trained = summary["ema_policy"]
     save_policy(run_dir / "policy", trained, policy_meta(
@@ -279,7 +287,10 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
         cmd = [sys.executable, "-m", "gap_rl.evaluate", "--policy", str(policy_dir), "--task", cfg["task"],
                "--episodes", str(ev["episodes"]), "--seed", str(ev["seed"]),
                "--image-size", str(cfg["data"]["image_size"]), "--inference-steps", str(ev["num_inference_steps"]),
-               "--execute", str(cfg["policy"]["execute"]), "--out", str(eval_file)]
+               "--execute", str(cfg["policy"]["execute"]), "--num-envs", str(ev["num_envs"]),
+               "--device", str(device), "--out", str(eval_file)]
+        if ev["parallel_envs"]:
+            cmd.append("--parallel-envs")
         if ev["max_episode_steps"] is not None:
             cmd += ["--max-episode-steps", str(ev["max_episode_steps"])]
         done = subprocess.run(cmd, capture_output=True, text=True)
@@ -308,6 +319,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
         "episodes": evaluation["episodes"], "evaluation": evaluation,
         "param_counts": trainable_parameters(policy), "provenance": provenance,
         "training": {k: v for k, v in summary["fit"].items()}, "timings": timings,
+        "device": device_record(device, cfg["backbone_autocast"]),
         **({"curve": curve} if snapshot_at else {}),
         **({"keypoint_metrics": keypoints} if keypoints else {}),
     }

@@ -24,7 +24,8 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="gap-collect",
         description="Collect successful scripted-expert demos into a robomimic-layout HDF5 file "
-        "(resumable: rerun the same command to continue).",
+        "(resumable: rerun the same command to continue). The experts are scripted and the "
+        "simulators run on the CPU, so no model runs here and there is no --device.",
     )
     p.add_argument("--task", required=True, help="task name (gap_rl.envs.TASKS)")
     p.add_argument("--num-demos", type=int, required=True, help="successful demos the file should hold")

@@ -4,7 +4,9 @@
         --out runs/can_gap/eval.json [--videos runs/can_gap/videos --num-videos 3]
 
 Episodes use seeds ``seed, seed + 1, ...`` so two policies meet the same initial
-states. Success is success-once (any step). Videos show both cameras side by side.
+states; each episode's diffusion noise is seeded with its episode seed too, so
+``--num-envs N`` (N episodes side by side, one batched policy call) runs the same
+episodes. Success is success-once (any step). Videos show both cameras side by side.
 
 (``python -m gap_rl.evaluate`` is the same command.)
 """
@@ -12,9 +14,12 @@ states. Success is success-once (any step). Videos show both cameras side by sid
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from pathlib import Path
+
+from gap_rl.cli._common import add_device_arg
 
 
 def main(argv=None) -> int:
@@ -29,6 +34,11 @@ def main(argv=None) -> int:
     p.add_argument("--inference-steps", type=int, default=10, help="DDIM steps per action chunk")
     p.add_argument("--execute", type=int, default=8, help="actions run per chunk before replanning")
     p.add_argument("--weights", default="meta", help="backbone weights: 'meta' (as recorded), 'pretrained', a path")
+    p.add_argument("--num-envs", type=int, default=1,
+                   help="episodes run side by side in a TorchRL SerialEnv (default 1: one env, episode after episode)")
+    p.add_argument("--parallel-envs", action="store_true",
+                   help="with --num-envs > 1: one worker process per env (TorchRL ParallelEnv)")
+    add_device_arg(p)
     p.add_argument("--out", help="write the result JSON here")
     p.add_argument("--videos", help="folder for episode videos (MP4)")
     p.add_argument("--num-videos", type=int, default=2)
@@ -63,13 +73,14 @@ def main(argv=None) -> int:
                 frames.append(torch.cat(views, dim=1).numpy())
             save_video(Path(args.videos) / f"episode{i:03d}_{'success' if success else 'failure'}.mp4", frames)
 
-    env = make_env(args.task, image_size=args.image_size, max_episode_steps=args.max_episode_steps)
-    try:
-        result = evaluate_policy(env, policy, backbone, EvalConfig(
-            episodes=args.episodes, seed=args.seed, image_size=args.image_size, max_episode_steps=args.max_episode_steps,
-            num_inference_steps=args.inference_steps, execute=args.execute), on_rollout=on_rollout)
-    finally:
-        env.close()
+    if args.num_envs < 1:
+        p.error(f"--num-envs must be >= 1, got {args.num_envs}")
+    env_factory = functools.partial(make_env, args.task, image_size=args.image_size,
+                                    max_episode_steps=args.max_episode_steps)
+    result = evaluate_policy(env_factory, policy, backbone, EvalConfig(
+        episodes=args.episodes, seed=args.seed, image_size=args.image_size, max_episode_steps=args.max_episode_steps,
+        num_inference_steps=args.inference_steps, execute=args.execute, num_envs=args.num_envs,
+        parallel_envs=args.parallel_envs, device=args.device), on_rollout=on_rollout)
     result["policy"] = str(args.policy)
     result["backbone_provenance"] = meta["backbone"].get("provenance")
     if args.out:

@@ -15,7 +15,7 @@ import argparse
 import json
 import sys
 
-from gap_rl.cli._common import add_backbone_args, backbone_config
+from gap_rl.cli._common import add_backbone_args, add_device_arg, backbone_config
 from gap_rl.objectives import GAP_TERMS
 
 
@@ -35,26 +35,29 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cache-dir", default=None, help="feature cache (default ~/.cache/gap_rl/features)")
     add_backbone_args(p)
+    add_device_arg(p)
     args = p.parse_args(argv)
 
     from torchrl.record.loggers.csv import CSVLogger
 
+    from gap_rl.devices import device_record, resolve_device
     from gap_rl.loops.datasets import default_cache_dir, demos_with_features, mask_entities, select_entities
     from gap_rl.loops.pretrain import PretrainConfig, pretrain_gap
     from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
 
+    device = resolve_device(args.device)
     bb_cfg = backbone_config(args)
-    backbone = backbone_from_config(bb_cfg)
+    backbone = backbone_from_config(bb_cfg, device=device)
     episodes = demos_with_features(args.data, backbone, args.cache_dir or default_cache_dir(), num_demos=args.num_demos)
     entities = select_entities(episodes, mask_entities(args.data), args.entities)
     cfg = PretrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, terms=tuple(args.terms),
                          num_keypoints=args.num_keypoints, hidden_channels=args.hidden, seed=args.seed)
     logger = CSVLogger("pretrain", log_dir=args.out)
     summary = pretrain_gap(episodes, entities, args.out, cfg, backbone_meta=backbone_meta(bb_cfg, backbone),
-                           logger=logger)
+                           logger=logger, device=device)
     report = {k: summary[k] for k in ("keypoints_before", "keypoints_after") if k in summary}
     print(json.dumps({"adapter": f"{args.out}/adapter", "backbone_pretrained": backbone.provenance["pretrained"],
-                      **report}, indent=1))
+                      **device_record(device, args.backbone_autocast), **report}, indent=1))
     return 0
 
 

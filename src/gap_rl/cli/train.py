@@ -16,7 +16,7 @@ import argparse
 import json
 import sys
 
-from gap_rl.cli._common import add_backbone_args, backbone_config
+from gap_rl.cli._common import add_backbone_args, add_device_arg, backbone_config
 from gap_rl.methods import INIT_FROM_PRETRAINED, METHODS
 
 
@@ -37,11 +37,13 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cache-dir", default=None)
     add_backbone_args(p)
+    add_device_arg(p)
     args = p.parse_args(argv)
 
     import torch
     from torchrl.record.loggers.csv import CSVLogger
 
+    from gap_rl.devices import device_record, resolve_device
     from gap_rl.loops.datasets import CAMERAS, default_cache_dir, policy_inputs
     from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
     from gap_rl.methods import build_policy, trainable_parameters
@@ -49,6 +51,7 @@ def main(argv=None) -> int:
     from gap_rl.models.backbones.factory import backbone_meta
     from gap_rl.policy.io import policy_meta, save_policy
 
+    device = resolve_device(args.device)
     pretrained, adapter_cfg = None, {"num_keypoints": args.num_keypoints, "hidden_channels": args.hidden}
     bb_cfg = backbone_config(args)
     if args.method in INIT_FROM_PRETRAINED:
@@ -63,7 +66,8 @@ def main(argv=None) -> int:
         adapter_cfg = {"num_keypoints": meta["kwargs"].get("num_keypoints", args.num_keypoints),
                        "hidden_channels": meta["kwargs"].get("hidden_channels", args.hidden)}
     episodes, channels, frozen, backbones, bb_cfg = policy_inputs(
-        args.method, bb_cfg, args.data, args.cache_dir or default_cache_dir(), num_demos=args.num_demos)
+        args.method, bb_cfg, args.data, args.cache_dir or default_cache_dir(), num_demos=args.num_demos,
+        device=device)
     reference = frozen if frozen is not None else backbones[CAMERAS[0]]
     policy_cfg = {"down_dims": args.down_dims}
     torch.manual_seed(args.seed)
@@ -71,14 +75,15 @@ def main(argv=None) -> int:
                           action_dim=episodes[0]["action"].shape[-1], adapter_cfg=adapter_cfg, policy_cfg=policy_cfg,
                           e2e_backbones=backbones, pretrained_adapters=pretrained)
     cfg = PolicyTrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed)
-    summary = train_policy(episodes, policy, args.out, cfg, logger=CSVLogger("train", log_dir=args.out))
+    summary = train_policy(episodes, policy, args.out, cfg, logger=CSVLogger("train", log_dir=args.out),
+                           device=device)
     trained = summary["ema_policy"]
     save_policy(f"{args.out}/policy", trained, policy_meta(
         args.method, CAMERAS, channels, episodes, adapter_cfg, policy_cfg, backbone_meta(bb_cfg, reference),
         num_demos=args.num_demos, seed=args.seed, data=str(args.data)))
     print(json.dumps({"policy": f"{args.out}/policy", "params": trainable_parameters(policy),
                       "backbone_pretrained": reference.provenance["pretrained"],
-                      "last": summary["fit"]["last"]}, indent=1))
+                      "last": summary["fit"]["last"], **device_record(device, bb_cfg.get("autocast"))}, indent=1))
     return 0
 
 

@@ -28,7 +28,7 @@ from typing import Any, Sequence
 
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
-from torchrl.data import LazyMemmapStorage, RandomSampler, TensorDictReplayBuffer
+from torchrl.data import LazyMemmapStorage, LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.data.replay_buffers.storages import Storage
 from torchrl.data.replay_buffers.writers import ImmutableDatasetWriter
@@ -52,6 +52,9 @@ ACTION_PAD_KEY = "action_is_pad"
 OBS_PAD_KEY = "obs_is_pad"
 
 _IMAGE_LIKE = ("pixels", "features", "masks")
+HOST = torch.device("cpu")  # where buffers are assembled and indices drawn, whatever the default device
+#: a dataset up to this size is stored on the training device: sampling gathers there, no per-step host copy
+DEVICE_STORAGE_MAX_BYTES = 4 * 2**30
 
 
 # --------------------------------------------------------------------------- helpers
@@ -102,8 +105,8 @@ def concat_episodes(
     for i, ep in enumerate(episodes):
         T = ep.batch_size[0]
         part = ep.select(*keys).to_tensordict() if keys else TensorDict({}, batch_size=[T])
-        part.set(EPISODE_KEY, torch.full((T,), i, dtype=torch.int64))
-        part.set(STEP_KEY, torch.arange(T, dtype=torch.int64))
+        part.set(EPISODE_KEY, torch.full((T,), i, dtype=torch.int64, device=HOST))
+        part.set(STEP_KEY, torch.arange(T, dtype=torch.int64, device=HOST))
         parts.append(part)
     try:
         return torch.cat(parts, 0)
@@ -111,7 +114,9 @@ def concat_episodes(
         raise ValueError(f"episodes disagree on per-step shapes for some of {keys}: {err}") from err
 
 
-def _make_storage(num_frames: int, scratch_dir: str | Path | None) -> LazyMemmapStorage:
+def _make_storage(num_frames: int, scratch_dir: str | Path | None, device: torch.device | None):
+    if device is not None:
+        return LazyTensorStorage(num_frames, device=device)
     if scratch_dir is None:
         return LazyMemmapStorage(num_frames)
     Path(scratch_dir).mkdir(parents=True, exist_ok=True)
@@ -120,14 +125,41 @@ def _make_storage(num_frames: int, scratch_dir: str | Path | None) -> LazyMemmap
     return LazyMemmapStorage(num_frames, scratch_dir=folder, auto_cleanup=True)
 
 
-def _filled_storage(data: TensorDict, scratch_dir: str | Path | None) -> LazyMemmapStorage:
-    storage = _make_storage(data.batch_size[0], scratch_dir)
-    storage.set(torch.arange(data.batch_size[0]), data)
+def _filled_storage(data: TensorDict, scratch_dir: str | Path | None, device: torch.device | None):
+    storage = _make_storage(data.batch_size[0], scratch_dir, device)
+    storage.set(torch.arange(data.batch_size[0], device=HOST), data)
     return storage
 
 
+def _placement(data: TensorDict, device, max_device_bytes: int) -> tuple[torch.device | None, bool]:
+    """``(storage device or None for host memmap, pin samples)`` for samples wanted on ``device``."""
+    if device is None or torch.device(device).type == "cpu":
+        return None, False
+    if data.bytes() <= max_device_bytes:
+        return torch.device(device), False
+    return None, True  # too big for the device: host memmap, samples pinned for an asynchronous copy
+
+
 def _generator(seed: int | None) -> torch.Generator | None:
-    return None if seed is None else torch.Generator().manual_seed(int(seed))
+    return None if seed is None else torch.Generator(device=HOST).manual_seed(int(seed))
+
+
+def _on_storage(index: torch.Tensor, storage: Storage) -> torch.Tensor:
+    """Host-drawn indices moved to where the storage is (a no-op for host storage)."""
+    device = getattr(storage, "device", None)
+    return index if device is None or torch.device(device) == HOST else index.to(device, non_blocking=True)
+
+
+class HostRandomSampler(RandomSampler):
+    """TorchRL's uniform sampler, drawing the indices on the host with the buffer's generator
+    (TorchRL draws them on the storage's device, which a host generator cannot serve),
+    so the same seed gives the same batches wherever the storage is."""
+
+    def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict]:
+        if len(storage) == 0:
+            raise RuntimeError("cannot sample from an empty storage")
+        index = torch.randint(0, len(storage), (batch_size,), generator=self._rng, device=HOST)
+        return _on_storage(index, storage), {}
 
 
 # --------------------------------------------------------------------------- sequence buffer
@@ -167,7 +199,7 @@ class EpisodeWindowSampler(Sampler):
         self.history = int(history)
         self.horizon = int(horizon)
         self.max_action_pad = self.horizon - 1 if max_action_pad is None else int(max_action_pad)
-        lengths = torch.as_tensor(list(episode_lengths), dtype=torch.int64)
+        lengths = torch.as_tensor(list(episode_lengths), dtype=torch.int64, device=HOST)
         starts = torch.cumsum(lengths, 0) - lengths
         self.num_frames = int(lengths.sum())
         anchors, first = [], []
@@ -175,15 +207,15 @@ class EpisodeWindowSampler(Sampler):
             last_anchor = min(length - 1, length - self.horizon + self.max_action_pad)
             if last_anchor < 0:
                 continue
-            anchors.append(torch.arange(start, start + last_anchor + 1))
-            first.append(torch.full((last_anchor + 1,), start))
+            anchors.append(torch.arange(start, start + last_anchor + 1, device=HOST))
+            first.append(torch.full((last_anchor + 1,), start, device=HOST))
         if not anchors:
             raise ValueError(
                 f"no episode is long enough for horizon={horizon} with max_action_pad={self.max_action_pad}"
             )
         self._anchors = torch.cat(anchors)
         self._first = torch.cat(first)
-        self._offsets = torch.arange(-(self.history - 1), 1)
+        self._offsets = torch.arange(-(self.history - 1), 1, device=HOST)
 
     @property
     def num_anchors(self) -> int:
@@ -196,11 +228,11 @@ class EpisodeWindowSampler(Sampler):
                 f"holds {len(storage)}; rebuild the buffer with make_sequence_buffer instead of "
                 f"extending it"
             )
-        pick = torch.randint(0, self.num_anchors, (batch_size,), generator=self._rng)
+        pick = torch.randint(0, self.num_anchors, (batch_size,), generator=self._rng, device=HOST)
         anchor = self._anchors[pick]
         index = anchor[:, None] + self._offsets
         index = torch.maximum(index, self._first[pick][:, None])
-        return index, {}
+        return _on_storage(index, storage), {}
 
     def _sampleable_count(self, storage: Storage, batch_size: int) -> int:
         return self.num_anchors if len(storage) == self.num_frames else 0
@@ -257,7 +289,7 @@ class WindowToChunk:
 
 def _action_chunks(action: torch.Tensor, horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
     T = action.shape[0]
-    idx = torch.arange(T)[:, None] + torch.arange(horizon)
+    idx = torch.arange(T, device=action.device)[:, None] + torch.arange(horizon, device=action.device)
     pad = idx > T - 1
     return action[idx.clamp_max(T - 1)], pad
 
@@ -273,6 +305,8 @@ def make_sequence_buffer(
     scratch_dir: str | Path | None = None,
     max_action_pad: int | None = None,
     action_key: NestedKey = "action",
+    device: torch.device | str | None = None,
+    max_device_bytes: int = DEVICE_STORAGE_MAX_BYTES,
 ) -> TensorDictReplayBuffer:
     """Replay buffer of Diffusion Policy training windows.
 
@@ -308,6 +342,12 @@ def make_sequence_buffer(
             ``horizon - 1``: every frame can be an anchor; Diffusion Policy's
             ``pad_after = n_action_steps - 1`` corresponds to e.g. 7).
         action_key: where the per-step action is in the episodes.
+        device: where training reads the samples. On a CUDA device, data of at most
+            ``max_device_bytes`` is stored there (samples are gathered on the device);
+            larger data stays memory-mapped on the host and samples come out in pinned
+            memory, ready for an asynchronous copy. ``None`` or the CPU: host memmap.
+            The indices are drawn on the host either way, so a seed gives the same
+            batches on every device.
 
     The buffer is read-only (``extend`` raises); build a new one for other episodes.
     """
@@ -326,13 +366,15 @@ def make_sequence_buffer(
     sampler = EpisodeWindowSampler(
         [ep.batch_size[0] for ep in episodes], history, horizon, max_action_pad
     )
+    storage_device, pin = _placement(data, device, max_device_bytes)
     rb = TensorDictReplayBuffer(
-        storage=_filled_storage(data, scratch_dir),
+        storage=_filled_storage(data, scratch_dir, storage_device),
         writer=ImmutableDatasetWriter(),
         sampler=sampler,
         batch_size=batch_size,
         transform=WindowToChunk(keys, history),
         generator=_generator(seed),
+        pin_memory=pin,
     )
     return rb
 
@@ -346,13 +388,16 @@ def make_frame_buffer(
     batch_size: int = 64,
     seed: int | None = None,
     scratch_dir: str | Path | None = None,
+    device: torch.device | str | None = None,
+    max_device_bytes: int = DEVICE_STORAGE_MAX_BYTES,
 ) -> TensorDictReplayBuffer:
     """Replay buffer of independent frames (uniform, with replacement) for GAP pretraining.
 
     Samples have batch ``[B]`` with each of ``keys`` per frame (default
     :func:`default_frame_keys`: ``(cam, "pixels"|"features"|"masks")``), plus
     ``"episode"``, ``"step"`` and TorchRL's ``"index"``. ``seed`` seeds the buffer's own
-    generator (reproducible); ``None`` uses the global RNG.
+    generator (reproducible); ``None`` uses the global RNG. ``device`` /
+    ``max_device_bytes``: where samples are wanted, as for :func:`make_sequence_buffer`.
     """
     if keys is None:
         if not len(episodes):
@@ -361,11 +406,13 @@ def make_frame_buffer(
         if not keys:
             raise KeyError("episodes have no (cam, 'pixels'|'features'|'masks') entries; pass keys=")
     data = concat_episodes(episodes, list(keys))
+    storage_device, pin = _placement(data, device, max_device_bytes)
     rb = TensorDictReplayBuffer(
-        storage=_filled_storage(data, scratch_dir),
+        storage=_filled_storage(data, scratch_dir, storage_device),
         writer=ImmutableDatasetWriter(),
-        sampler=RandomSampler(),
+        sampler=HostRandomSampler(),
         batch_size=batch_size,
         generator=_generator(seed),
+        pin_memory=pin,
     )
     return rb

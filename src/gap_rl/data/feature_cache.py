@@ -22,6 +22,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tqdm.auto import tqdm
 
+from gap_rl.devices import module_device
 from gap_rl.filelock import exclusive_lock
 from gap_rl.models.backbones import Backbone
 from gap_rl.models.backbones.base import images_from_pixels
@@ -36,7 +37,8 @@ def cache_key(description: dict) -> str:
 
 
 def describe(backbone: Backbone, image_size: int, dataset: dict) -> dict:
-    """Everything a cached feature depends on."""
+    """Everything a cached feature depends on (bf16 autocast among the backbone's ``kwargs`` when
+    set; the device it was encoded on is not: that is a where, not a what)."""
     prov = backbone.provenance
     return {
         "backbone": getattr(backbone, "variant", type(backbone).__name__),
@@ -75,11 +77,13 @@ def dataset_fingerprint(path: str | Path, demo_names: Sequence[str]) -> dict:
 
 
 def _encode_all(backbone: Backbone, pixels: torch.Tensor, chunk: int, label: str) -> torch.Tensor:
+    """fp16 features of ``pixels`` (host), encoded on the backbone's device, kept on the host."""
+    device = module_device(backbone)
     out = []
     with torch.no_grad():
         for start in tqdm(range(0, pixels.shape[0], chunk), desc=f"features {label}", unit="chunk", leave=False):
-            batch = images_from_pixels(pixels[start : start + chunk], where=label)
-            out.append(backbone(batch).half())
+            frames = pixels[start : start + chunk].to(device, non_blocking=True)  # uint8: the smallest copy
+            out.append(backbone(images_from_pixels(frames, where=label)).half().cpu())
     return torch.cat(out)
 
 

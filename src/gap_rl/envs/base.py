@@ -234,6 +234,14 @@ class SimTaskEnv(EnvBase):
             self.backend.seed(int(seed))
         return seed
 
+    def set_seed(self, seed: int | None = None, static_seed: bool = False) -> int | None:
+        """Seed the next reset and return ``seed + 1``, the seed for an env built alongside:
+        env ``j`` of a TorchRL batched env seeded with ``s`` then starts from ``s + j``, the
+        seed the serial evaluation gives its ``j``-th episode (TorchRL's default would
+        return a hash of ``s``)."""
+        self._set_seed(seed)
+        return seed if seed is None or static_seed else int(seed) + 1
+
     @property
     def elapsed_steps(self) -> int:
         return self._elapsed

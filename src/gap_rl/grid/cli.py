@@ -7,7 +7,8 @@ import sys
 from pathlib import Path
 
 from gap_rl.grid.api import ApiUnavailable, load_api, real_api_available
-from gap_rl.grid.spec import GridError, filter_runs, load_grid, parse_filters
+from gap_rl.devices import DeviceError, check_device_name
+from gap_rl.grid.spec import GridError, filter_runs, load_grid, parse_filters, with_where
 
 __all__ = ["run_main", "report_main"]
 
@@ -35,6 +36,9 @@ def _run_parser() -> argparse.ArgumentParser:
                    help="shared artefacts folder (default <results-root>/_shared)")
     p.add_argument("--api", default=None, metavar="MODULE:ATTR",
                    help="experiment API to call (default gap_rl.experiment; tests pass fakes)")
+    p.add_argument("--device", default=None,
+                   help="run every model on this device ('auto', 'cpu', 'cuda', 'cuda:N'), overriding the grid's "
+                        "'device'; where a run executes is not part of its id, so finished runs still count")
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -45,7 +49,9 @@ def run_main(argv: list[str] | None = None) -> int:
     try:
         grid = load_grid(args.grid)
         runs = filter_runs(grid.runs, parse_filters(args.only))
-    except GridError as e:
+        if args.device is not None:
+            runs = with_where(runs, device=check_device_name(args.device))
+    except (GridError, DeviceError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     results_dir = args.results_root / grid.name
@@ -76,6 +82,15 @@ def run_main(argv: list[str] | None = None) -> int:
     if args.dry_run:
         print(format_plan(plan, results_dir))
         return 0
+
+    if args.device is not None:  # a device this machine lacks stops the grid here, not in every run
+        from gap_rl.devices import resolve_device
+
+        try:
+            resolve_device(args.device)
+        except DeviceError as e:
+            print(f"error: --device: {e}", file=sys.stderr)
+            return 2
 
     from gap_rl.grid.launchers import RayUnavailable, make_launcher
 

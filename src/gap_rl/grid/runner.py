@@ -241,6 +241,7 @@ def execute_run(api: ExperimentAPI, run: Run, grid_name: str, results_dir: str, 
             "eval_seed": (cfg.get("eval") or {}).get("seed"),
         },
         "provenance": metrics.get("provenance"),
+        "device": metrics.get("device"),  # where it ran (device, GPU name, backbone autocast)
         "param_counts": metrics.get("param_counts"),
         "timings": timings,
         "versions": package_versions(),

@@ -51,11 +51,15 @@ __all__ = [
     "parse_filters",
     "run_id",
     "set_path",
+    "with_where",
 ]
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 GRID_KEYS = {"name", "description", "extends", "base", "axes", "include", "exclude", "report"}
 ID_FIELDS = ("task", "method", "backbone", "num_demos", "seed")
+#: run-config keys that say where a run executes, not what it computes: left out of its hash
+#: (so its id), and open to ``bench/run.py`` overrides such as ``--device``
+WHERE_KEYS = ("device",)
 _MISSING = object()
 
 
@@ -189,7 +193,17 @@ def canonical_json(cfg: Any) -> str:
 
 
 def config_hash(cfg: dict) -> str:
-    return hashlib.sha256(canonical_json(cfg).encode()).hexdigest()
+    """The hash of what a run computes: ``cfg`` without its :data:`WHERE_KEYS`."""
+    what = {k: v for k, v in cfg.items() if k not in WHERE_KEYS}
+    return hashlib.sha256(canonical_json(what).encode()).hexdigest()
+
+
+def with_where(runs: list[Run], **where) -> list[Run]:
+    """``runs`` with :data:`WHERE_KEYS` entries set (e.g. ``device="cuda"``); ids and hashes unchanged."""
+    unknown = sorted(set(where) - set(WHERE_KEYS))
+    if unknown:
+        raise GridError(f"{unknown[0]!r} is part of what a run computes; only {list(WHERE_KEYS)} can be overridden")
+    return [Run(config={**r.config, **where}, id=r.id, hash=r.hash) for r in runs]
 
 
 def _slug(value) -> str:

@@ -35,7 +35,7 @@ def demos_with_features(
 
 
 def features_as_float(batch: TensorDict, cameras: Sequence[str] = CAMERAS) -> TensorDict:
-    """Cached features are stored fp16; training runs in fp32."""
+    """Cached features are stored fp16; training runs in fp32 (cast on the batch's device)."""
     for cam in cameras:
         batch.set((cam, "features"), batch.get((cam, "features")).float())
     return batch
@@ -66,13 +66,14 @@ def select_entities(episodes, all_entities: list[str], chosen, cameras: Sequence
 
 
 def policy_inputs(method: str, backbone_cfg: dict, demos_path, cache_root, *, num_demos: int,
-                  masks: bool = False, cameras: Sequence[str] = CAMERAS):
+                  masks: bool = False, cameras: Sequence[str] = CAMERAS, device=None):
     """The target demos as a method trains on them, and the backbones involved.
 
     Frozen-backbone methods get cached features (and the masks, with ``masks=True``);
     methods whose backbone trains (``e2e``) get raw frames and one trainable backbone per camera. Returns ``(episodes, channels, frozen, e2e_backbones, bb_cfg)``
     where ``frozen`` is the frozen backbone (None for e2e) and ``bb_cfg`` the config the
-    backbones were built from.
+    backbones were built from. The frozen backbone encodes on ``device`` (default: the
+    host); trainable ones stay on the host until training moves the policy.
     """
     from gap_rl.data import read_demos
     from gap_rl.methods import get_method
@@ -83,6 +84,6 @@ def policy_inputs(method: str, backbone_cfg: dict, demos_path, cache_root, *, nu
         backbones = {cam: backbone_from_config(bb_cfg) for cam in cameras}
         episodes = read_demos(demos_path, num_demos=num_demos, cameras=list(cameras))
         return episodes, backbones[cameras[0]].out_channels, None, backbones, bb_cfg
-    frozen = backbone_from_config(backbone_cfg)
+    frozen = backbone_from_config(backbone_cfg, device=device)
     episodes = demos_with_features(demos_path, frozen, cache_root, num_demos=num_demos, masks=masks, cameras=cameras)
     return episodes, episodes[0].get((cameras[0], "features")).shape[-3], frozen, None, dict(backbone_cfg)

@@ -17,7 +17,8 @@ class EMA(nn.Module):
         super().__init__()
         self.averaged = copy.deepcopy(module).requires_grad_(False).eval()
         self.max_decay = max_decay
-        self.register_buffer("updates", torch.tensor(0, dtype=torch.int64))
+        # a host counter: reading it each update costs no device sync
+        self.register_buffer("updates", torch.zeros((), dtype=torch.int64, device="cpu"))
 
     @torch.no_grad()
     def update(self, module: nn.Module) -> None:

@@ -6,9 +6,10 @@ import time
 from dataclasses import dataclass
 
 import torch
-from torchrl.envs import Compose, InitTracker, TransformedEnv
+from torchrl.envs import Compose, EnvBase, InitTracker, ParallelEnv, SerialEnv, TransformedEnv
 from tqdm.auto import tqdm
 
+from gap_rl.devices import device_record, resolve_device
 from gap_rl.models.backbones import Backbone
 from gap_rl.policy import DiffusionPolicy
 from gap_rl.policy.actor import DiffusionChunkActor, RecedingHorizonActor, receding_horizon_actor
@@ -27,6 +28,13 @@ class EvalConfig:
     #: run the backbone in the env on every frame (the plain transform composition)
     #: rather than in the actor when it replans; both give the same actions
     encode_every_step: bool = False
+    #: episodes run side by side in one batched env (one policy call for all of them);
+    #: the same seeded episodes, hence the same success rate, as 1
+    num_envs: int = 1
+    #: with num_envs > 1: TorchRL ParallelEnv (a worker process per env) instead of SerialEnv
+    parallel_envs: bool = False
+    #: where the policy (and backbone) run; the env stays on the host
+    device: str = "auto"
 
 
 def policy_env(base_env, policy: DiffusionPolicy, backbone: Backbone | None, *, keep_pixels: bool = False,
@@ -65,37 +73,108 @@ def policy_actor(policy: DiffusionPolicy, backbone: Backbone | None, *, num_infe
     return receding_horizon_actor(chunk_actor, execute=execute)
 
 
-def evaluate_policy(base_env, policy: DiffusionPolicy, backbone: Backbone | None, cfg: EvalConfig,
+def _episode_env(env_or_factory, cfg: EvalConfig) -> tuple[EnvBase, bool]:
+    """The base env the episodes run in, and whether this module built it (and closes it)."""
+    if isinstance(env_or_factory, EnvBase):
+        if cfg.num_envs != 1:
+            raise ValueError(f"num_envs={cfg.num_envs} needs a function building one env "
+                             f"(e.g. functools.partial(make_env, task, ...)), got the env {env_or_factory!r}")
+        return env_or_factory, False
+    if not callable(env_or_factory):
+        raise TypeError(f"evaluate_policy: expected an env or a function building one, got {env_or_factory!r}")
+    if cfg.num_envs < 1:
+        raise ValueError(f"num_envs must be >= 1, got {cfg.num_envs}")
+    if cfg.num_envs == 1:
+        return env_or_factory(), True
+    batched = ParallelEnv if cfg.parallel_envs else SerialEnv
+    return batched(min(cfg.num_envs, cfg.episodes), env_or_factory), True
+
+
+def _max_steps(base_env, cfg: EvalConfig) -> int:
+    limit = cfg.max_episode_steps or getattr(base_env, "max_episode_steps", 400)
+    return max(limit) if isinstance(limit, (list, tuple)) else int(limit)  # a batched env lists its envs'
+
+
+def _serial_episodes(env, actor, cfg: EvalConfig, max_steps: int):
+    """Episode ``i`` in the one env, seeded ``cfg.seed + i``: yields ``(i, rollout [T])``."""
+    for i in range(cfg.episodes):
+        seed = cfg.seed + i
+        env.set_seed(seed)
+        actor.reset_noise([seed])
+        with torch.no_grad():
+            yield i, env.rollout(max_steps, actor, break_when_any_done=True)
+
+
+def _batched_episodes(env, actor, cfg: EvalConfig, max_steps: int):
+    """Waves of ``n`` episodes in the ``n`` envs of a batched env: env ``j`` of the wave that
+    starts at episode ``w`` runs episode ``w + j`` with seed ``cfg.seed + w + j``, until every
+    env of the wave is done (done envs are not stepped again: TorchRL's partial steps).
+    Yields ``(i, rollout [T_i])`` per episode, as the serial path does."""
+    n = env.batch_size.numel()
+    for first in range(0, cfg.episodes, n):
+        seeds = [cfg.seed + first + j for j in range(n)]
+        following = env.set_seed(seeds[0])
+        if following != seeds[0] + n:
+            raise ValueError(
+                f"batched evaluation seeds env j with seed + j, which needs each env's set_seed(s) to return "
+                f"s + 1 (SimTaskEnv does); set_seed({seeds[0]}) over {n} envs returned {following!r}")
+        actor.reset_noise(seeds)
+        with torch.no_grad():
+            rollout = env.rollout(max_steps, actor, break_when_all_done=True)
+        for j in range(min(n, cfg.episodes - first)):
+            done = rollout["next", "done"][j].reshape(rollout.shape[-1], -1).any(-1)
+            length = int(done.nonzero()[0, 0]) + 1 if done.any() else rollout.shape[-1]
+            yield first + j, rollout[j, :length]
+
+
+def evaluate_policy(env_or_factory, policy: DiffusionPolicy, backbone: Backbone | None, cfg: EvalConfig,
                     *, on_rollout=None) -> dict:
     """Success rate over ``cfg.episodes`` episodes with seeds ``cfg.seed + i``.
+
+    ``env_or_factory``: an env, or a function building one (needed for ``cfg.num_envs > 1``,
+    which runs the episodes ``num_envs`` at a time in a TorchRL ``SerialEnv`` /
+    ``ParallelEnv``). Either way episode ``i`` starts from its env seed and draws its
+    diffusion noise from a generator seeded with the same number, so the per-episode
+    outcomes do not depend on ``num_envs``, on the order of the episodes or on the device.
+    (A simulator that carries state from one episode to the next in the same env can
+    still make a reused env differ slightly from a fresh one.)
 
     An episode counts as a success when the task's success flag is raised at any step
     (success-once, as robomimic and ManiSkill's own baselines evaluate).
     ``on_rollout(i, rollout, success)`` sees each episode (e.g. to write a video);
     given one, the rollouts keep their camera images.
     """
-    env = policy_env(base_env, policy, backbone, keep_pixels=on_rollout is not None,
-                     encode_every_step=cfg.encode_every_step)
-    policy.eval()
-    actor = policy_actor(policy, backbone, num_inference_steps=cfg.num_inference_steps, execute=cfg.execute,
-                         seed=cfg.seed, encode_every_step=cfg.encode_every_step)
-    max_steps = cfg.max_episode_steps or getattr(base_env, "max_episode_steps", 400)
-    outcomes, lengths = [], []
-    t0 = time.perf_counter()
-    bar = tqdm(range(cfg.episodes), desc="evaluate", unit="ep", dynamic_ncols=True)
-    for i in bar:
-        env.set_seed(cfg.seed + i)
-        with torch.no_grad():
-            rollout = env.rollout(max_steps, actor, break_when_any_done=True)
-        success = bool(rollout["next", "success"].any())
-        if on_rollout is not None:
-            on_rollout(i, rollout, success)
-        outcomes.append(success)
-        lengths.append(rollout.batch_size[0])
-        bar.set_postfix(success=f"{sum(outcomes)}/{len(outcomes)}")
-    elapsed = time.perf_counter() - t0
+    device = resolve_device(cfg.device)
+    base_env, owned = _episode_env(env_or_factory, cfg)
+    try:
+        policy.to(device).eval()
+        if backbone is not None:
+            backbone.to(device)
+        env = policy_env(base_env, policy, backbone, keep_pixels=on_rollout is not None,
+                         encode_every_step=cfg.encode_every_step)
+        actor = policy_actor(policy, backbone, num_inference_steps=cfg.num_inference_steps, execute=cfg.execute,
+                             seed=cfg.seed, encode_every_step=cfg.encode_every_step)
+        max_steps = _max_steps(base_env, cfg)
+        num_envs = base_env.batch_size.numel()
+        episodes = (_batched_episodes if base_env.batch_dims else _serial_episodes)(env, actor, cfg, max_steps)
+        outcomes, lengths = [None] * cfg.episodes, [None] * cfg.episodes
+        t0 = time.perf_counter()
+        bar = tqdm(total=cfg.episodes, desc="evaluate", unit="ep", dynamic_ncols=True)
+        for i, rollout in episodes:
+            success = bool(rollout["next", "success"].any())
+            if on_rollout is not None:
+                on_rollout(i, rollout, success)
+            outcomes[i], lengths[i] = success, rollout.batch_size[0]
+            bar.update(1)
+            bar.set_postfix(success=f"{sum(o for o in outcomes if o)}/{bar.n}")
+        bar.close()
+        elapsed = time.perf_counter() - t0
+    finally:
+        if owned:
+            base_env.close()
     return {
         "success_rate": sum(outcomes) / len(outcomes), "successes": sum(outcomes), "episodes": len(outcomes),
         "episode_success": outcomes, "episode_lengths": lengths, "seeds": [cfg.seed + i for i in range(cfg.episodes)],
         "env_steps_per_second": sum(lengths) / elapsed if elapsed > 0 else None,
+        "num_envs": num_envs, **device_record(device, getattr(backbone, "autocast", None)),
     }

@@ -1,7 +1,8 @@
 """One optimisation loop for every stage: GAP pretraining and policy training.
 
 The loss is a TorchRL ``LossModule``; its ``loss_*`` entries are summed. Batches come
-from a TorchRL replay buffer. The loop checkpoints every ``checkpoint_every`` steps and
+from a TorchRL replay buffer and are moved to ``device`` (a no-op when the buffer keeps
+its storage there). The loop checkpoints every ``checkpoint_every`` steps and
 resumes from the last checkpoint, restoring RNG states so a killed run finishes with
 the same weights as an unbroken one.
 """
@@ -19,6 +20,7 @@ from tensordict import TensorDictBase
 from torchrl.objectives import LossModule
 from tqdm.auto import tqdm
 
+from gap_rl.devices import resolve_device
 from gap_rl.loops.checkpoint import load_checkpoint, save_checkpoint
 from gap_rl.loops.ema import EMA
 
@@ -69,6 +71,7 @@ def fit(
     prepare: Callable[[TensorDictBase], TensorDictBase] | None = None,
     stop_after: int | None = None,
     snapshot: Callable[[int, torch.nn.Module], None] | None = None,
+    device: torch.device | str | None = None,
 ) -> dict:
     """Optimise ``loss_module`` for ``cfg.steps`` steps; returns a summary dict.
 
@@ -77,8 +80,11 @@ def fit(
     ``snapshot(step, module)`` runs at each step of ``cfg.snapshot_at`` before that
     step's checkpoint, so a resumed run never misses one.
     The EMA (when enabled) averages ``loss_module``'s parameters; find it in the
-    returned ``"ema"`` entry.
+    returned ``"ema"`` entry. ``device`` (default ``"auto"``): ``loss_module`` is moved
+    there (in place) and trains there.
     """
+    device = resolve_device(device)
+    loss_module.to(device)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     params = [p for p in loss_module.parameters() if p.requires_grad]
@@ -99,6 +105,8 @@ def fit(
         if ema is not None:
             ema.load_state_dict(state["ema"])
         torch.set_rng_state(state["torch_rng"])
+        if device.type == "cuda" and "cuda_rng" in state:  # the loss draws its noise there
+            torch.cuda.set_rng_state(state["cuda_rng"], device)
         if rng is not None and "buffer_rng" in state:
             rng.set_state(state["buffer_rng"])
         start = int(state["step"])
@@ -110,6 +118,8 @@ def fit(
             "model": loss_module.state_dict(), "optim": optim.state_dict(), "sched": sched.state_dict(),
             "step": step, "torch_rng": torch.get_rng_state(),
         }
+        if device.type == "cuda":
+            payload["cuda_rng"] = torch.cuda.get_rng_state(device)
         if ema is not None:
             payload["ema"] = ema.state_dict()
         if rng is not None:
@@ -122,7 +132,7 @@ def fit(
     end = cfg.steps if stop_after is None else min(cfg.steps, start + stop_after)
     bar = tqdm(range(start, end), desc=desc, initial=start, total=cfg.steps, unit="step", dynamic_ncols=True)
     for step in bar:
-        batch = buffer.sample()
+        batch = buffer.sample().to(device, non_blocking=True)
         if prepare is not None:
             batch = prepare(batch)
         losses = loss_module(batch)

@@ -11,6 +11,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 
 from gap_rl.data import make_frame_buffer
+from gap_rl.devices import module_device, on_host, resolve_device
 from gap_rl.keypoint_metrics import min_pairwise_distance, on_mask_fraction
 from gap_rl.loops.datasets import features_as_float
 from gap_rl.loops.fit import FitConfig, fit
@@ -42,12 +43,14 @@ class PretrainConfig:
 
 @torch.no_grad()
 def keypoint_quality(adapters: dict, episodes: Sequence[TensorDictBase], cameras, entities) -> dict:
-    """On-mask fraction and spacing per camera and entity, on the given frames."""
+    """On-mask fraction and spacing per camera and entity, on the given frames (the adapters
+    run on their device; the scores are computed on the host)."""
     report = {}
     for cam in cameras:
-        feats = torch.cat([ep.get((cam, "features")) for ep in episodes]).float()
+        device = module_device(adapters[cam])
+        feats = torch.cat([ep.get((cam, "features")) for ep in episodes]).to(device).float()
         masks = torch.cat([ep.get((cam, "masks")) for ep in episodes])
-        kp = adapters[cam](feats)
+        kp = adapters[cam](feats).cpu()
         on = on_mask_fraction(kp, masks).tolist()
         spacing = min_pairwise_distance(kp, masks.shape[1]).tolist()
         report[cam] = {name: {"on_mask": on[i], "min_pairwise": spacing[i]} for i, name in enumerate(entities)}
@@ -63,13 +66,17 @@ def pretrain_gap(
     backbone_meta: dict,
     logger=None,
     stop_after: int | None = None,
+    device: torch.device | str | None = None,
 ) -> dict:
     """Train adapters with GAPLoss on episodes carrying ``(cam, "features")`` and ``(cam, "masks")``.
 
     The last ``holdout_episodes`` episodes are held out for the keypoint-quality report.
     Saves the adapters (see :mod:`gap_rl.models.adapters.io`) in ``out_dir/adapter`` and
-    returns a summary with the report before and after training.
+    returns a summary with the report before and after training. The adapters are
+    built on the host (the same init on every device) and train on ``device``
+    (default ``"auto"``).
     """
+    device = resolve_device(device)
     cameras = list(cfg.cameras)
     if len(episodes) <= cfg.holdout_episodes:
         raise ValueError(f"need more than {cfg.holdout_episodes} proxy episodes, got {len(episodes)}")
@@ -78,21 +85,24 @@ def pretrain_gap(
     kwargs = dict(in_channels=channels, num_keypoints=cfg.num_keypoints, hidden_channels=cfg.hidden_channels,
                   learnable_temperature=cfg.learnable_temperature)
     torch.manual_seed(cfg.seed)
-    adapters = {cam: KeypointAdapter(**kwargs) for cam in cameras}
-    network = TensorDictSequential(*[
-        TensorDictModule(adapters[cam], in_keys=[(cam, "features")], out_keys=[(cam, "keypoints")]) for cam in cameras
-    ])
-    loss = GAPLoss(
-        network, cameras=cameras, lambda_center=cfg.lambda_center, lambda_spread=cfg.lambda_spread,
-        lambda_div=cfg.lambda_div, delta_min=cfg.delta_min, spread_scale=cfg.spread_scale, terms=cfg.terms,
-    )
+    with on_host():
+        adapters = {cam: KeypointAdapter(**kwargs) for cam in cameras}
+        network = TensorDictSequential(*[
+            TensorDictModule(adapters[cam], in_keys=[(cam, "features")], out_keys=[(cam, "keypoints")])
+            for cam in cameras
+        ])
+        loss = GAPLoss(
+            network, cameras=cameras, lambda_center=cfg.lambda_center, lambda_spread=cfg.lambda_spread,
+            lambda_div=cfg.lambda_div, delta_min=cfg.delta_min, spread_scale=cfg.spread_scale, terms=cfg.terms,
+        )
+    loss.to(device)
     before = keypoint_quality(adapters, held_out, cameras, entities)
     keys = [(cam, k) for cam in cameras for k in ("features", "masks")]
-    buffer = make_frame_buffer(train_eps, keys=keys, batch_size=cfg.batch_size, seed=cfg.seed)
+    buffer = make_frame_buffer(train_eps, keys=keys, batch_size=cfg.batch_size, seed=cfg.seed, device=device)
     fit_cfg = FitConfig(steps=cfg.steps, lr=cfg.lr, checkpoint_every=cfg.checkpoint_every, seed=cfg.seed,
                         log_every=min(50, cfg.steps))
     result = fit(loss, buffer, fit_cfg, Path(out_dir) / "train", logger=logger, desc="gap",
-                 prepare=lambda b: features_as_float(b, cameras), stop_after=stop_after)
+                 prepare=lambda b: features_as_float(b, cameras), stop_after=stop_after, device=device)
     summary = {"config": asdict(cfg), "fit": {k: v for k, v in result.items() if k != "ema"}}
     if not result["finished"]:
         return summary

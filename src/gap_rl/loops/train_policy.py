@@ -10,6 +10,7 @@ import torch
 from tensordict import TensorDictBase
 
 from gap_rl.data import make_sequence_buffer
+from gap_rl.devices import resolve_device
 from gap_rl.loops.datasets import features_as_float
 from gap_rl.loops.fit import FitConfig, fit
 from gap_rl.objectives.diffusion import DiffusionPolicyLoss
@@ -45,17 +46,21 @@ def train_policy(
     *,
     logger=None,
     stop_after: int | None = None,
+    device: torch.device | str | None = None,
 ) -> dict:
-    """Fit the normalisers on the demos, then train with ``DiffusionPolicyLoss``.
+    """Fit the normalisers on the demos, then train with ``DiffusionPolicyLoss`` on ``device``
+    (default ``"auto"``; ``policy`` is moved there in place).
 
     Returns a summary with the EMA policy under ``"ema_policy"`` (when finished).
     """
+    device = resolve_device(device)
     enc = policy.encoder
     policy.action_normalizer.fit(torch.cat([ep.get("action") for ep in episodes]))
     policy.proprio_normalizer.fit(torch.cat([ep.get(enc.proprio_key) for ep in episodes]))
     keys = [(cam, enc.in_key) for cam in enc.cameras] + [enc.proprio_key]
     buffer = make_sequence_buffer(
         episodes, history=enc.history, horizon=policy.horizon, batch_size=cfg.batch_size, keys=keys, seed=cfg.seed,
+        device=device,
     )
     loss = DiffusionPolicyLoss(policy)
     fit_cfg = FitConfig(
@@ -68,7 +73,8 @@ def train_policy(
         save_policy_weights(snapshot_path(out_dir, step), module.policy)
 
     result = fit(loss, buffer, fit_cfg, Path(out_dir) / "train", logger=logger, desc="policy",
-                 prepare=(lambda b: features_as_float(b, enc.cameras)) if enc.in_key == "features" else None, stop_after=stop_after, snapshot=snapshot)
+                 prepare=(lambda b: features_as_float(b, enc.cameras)) if enc.in_key == "features" else None,
+                 stop_after=stop_after, snapshot=snapshot, device=device)
     summary = {"config": asdict(cfg), "fit": {k: v for k, v in result.items() if k != "ema"}}
     if result["finished"] and result["ema"] is not None:
         summary["ema_policy"] = result["ema"].averaged.policy

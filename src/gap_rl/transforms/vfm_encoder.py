@@ -7,6 +7,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
+from gap_rl.devices import module_device
 from gap_rl.models.backbones import Backbone
 from gap_rl.models.backbones.base import images_from_pixels
 
@@ -17,7 +18,8 @@ class VFMEncoder(Transform):
     Accepts uint8 images ``[..., H, W, 3]`` as envs emit them, or float ``[..., 3, H, W]``
     in [0, 1] (after ``ToTensorImage``). The backbone runs in eval mode without
     gradients, in chunks of ``chunk_size`` images so a replay-buffer batch of any size
-    fits in memory. The observation spec gains ``[..., C, h, w]`` float entries.
+    fits in memory. The backbone runs on its own device; features come back on the
+    images' device. The observation spec gains ``[..., C, h, w]`` float entries.
 
     Args:
         backbone: one backbone shared by all cameras, or a mapping camera -> backbone
@@ -71,7 +73,8 @@ class VFMEncoder(Transform):
         lead = images.shape[:-3]
         flat = images.reshape(-1, *images.shape[-3:])
         with torch.no_grad():
-            feats = torch.cat([net(chunk.to(net.mean.device)) for chunk in flat.split(self.chunk_size)])
+            device = module_device(net)
+            feats = torch.cat([net(chunk.to(device, non_blocking=True)) for chunk in flat.split(self.chunk_size)])
         return feats.reshape(*lead, *feats.shape[1:]).to(images.device)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:

@@ -4,6 +4,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from gap_rl.devices import autocast_context
+
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
@@ -32,6 +34,9 @@ class Backbone(nn.Module):
     ``[..., C, h, w]``. It resizes to ``input_size`` and normalises as the backbone's
     pretraining did. A frozen backbone stays in eval mode with no gradients whatever
     ``train()`` is called with. ``provenance`` records where its weights came from.
+    ``autocast = "bf16"`` runs the network (not the preprocessing) under bf16 autocast
+    on the input's device and returns fp32 features; it changes the features, so the
+    factory records it with the backbone's settings (hence in the feature-cache key).
     """
 
     out_channels: int
@@ -50,6 +55,7 @@ class Backbone(nn.Module):
         self.register_buffer("mean", torch.tensor(mean).view(3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(std).view(3, 1, 1), persistent=False)
         self.provenance: dict = {}
+        self.autocast: str | None = None
 
     def freeze(self) -> None:
         self.frozen = True
@@ -78,7 +84,11 @@ class Backbone(nn.Module):
             raise TypeError(f"{type(self).__name__} expects float images in [0, 1], got {images.dtype}")
         lead = images.shape[:-3]
         flat = images.reshape(-1, *images.shape[-3:])
-        feats = self.feature_map(self.preprocess(flat))
+        images = self.preprocess(flat)
+        with autocast_context(images.device, self.autocast):
+            feats = self.feature_map(images)
+        if self.autocast is not None:
+            feats = feats.float()
         return feats.reshape(*lead, *feats.shape[1:])
 
     def output_shape(self, height: int, width: int) -> tuple[int, int, int]:

@@ -9,22 +9,31 @@ from __future__ import annotations
 
 import torch
 
+from gap_rl.devices import check_autocast, on_host
 from gap_rl.models.backbones import Backbone, build_backbone
 
 
-def backbone_from_config(cfg: dict) -> Backbone:
-    """``{"name": ..., "weights": None | "pretrained" | path, "init_seed": 0, **kwargs}``."""
+def backbone_from_config(cfg: dict, device: torch.device | str | None = None) -> Backbone:
+    """``{"name": ..., "weights": None | "pretrained" | path, "init_seed": 0, "autocast": None | "bf16",
+    **kwargs}``, built on the host (the same random init on every device), then moved to ``device``.
+
+    ``autocast`` (absent or None: full precision) is recorded among the settings
+    (``provenance["kwargs"]``) only when set, so the cache keys of full-precision
+    backbones are the ones they always had.
+    """
     cfg = dict(cfg)
     name = cfg.pop("name")
     weights = cfg.pop("weights", None)
     init_seed = int(cfg.pop("init_seed", 0))
-    with torch.random.fork_rng(devices=[]):
+    autocast = check_autocast(cfg.pop("autocast", None))
+    with torch.random.fork_rng(devices=[]), on_host():
         torch.manual_seed(init_seed)
         backbone = build_backbone(name, weights=weights, **cfg)
     if not backbone.provenance.get("pretrained"):
         backbone.provenance["init_seed"] = init_seed
-    backbone.provenance["kwargs"] = cfg
-    return backbone
+    backbone.autocast = autocast
+    backbone.provenance["kwargs"] = {**cfg, **({"autocast": autocast} if autocast else {})}
+    return backbone if device is None else backbone.to(device)
 
 
 def backbone_from_meta(meta: dict, weights=None, **overrides) -> Backbone:
