@@ -49,6 +49,7 @@ def test_pretrain_train_evaluate_commands(tmp_path):
                               "--out", str(out), "--videos", str(tmp_path / "videos"), "--num-videos", "1"]) == 0
     result = json.loads(out.read_text())
     assert result["episodes"] == 1 and result["episode_lengths"] == [10]
+    assert result["num_envs"] == 1 and result["device"] in ("cpu", "cuda:0")
     assert result["backbone_provenance"]["pretrained"] is False
     assert len(list((tmp_path / "videos").glob("episode000_*.mp4"))) == 1
 
@@ -113,3 +114,24 @@ def test_old_import_paths_still_work():
     assert viz_cli.main is __import__("gap_rl.cli.viz", fromlist=["main"]).main
     assert hdf5.DemoWriter is hdf5_writer.DemoWriter and hdf5.read_demos is hdf5_reader.read_demos
     assert callable(hdf5._open) and callable(hdf5._read_one) and callable(hdf5._cameras_in)
+
+
+@pytest.mark.parametrize("cmd", ["pretrain", "train", "evaluate", "viz"])
+def test_model_commands_take_a_device_and_refuse_a_bad_one_naming_it(cmd, capsys):
+    import importlib
+
+    module = importlib.import_module(f"gap_rl.cli.{cmd}")
+    argv = (["env", "--task", "lift", "--random-adapter", "--out", "x.mp4"] if cmd == "viz" else []) + ["--device", "gpu"]
+    with pytest.raises(SystemExit) as ei:
+        module.main(argv)
+    assert ei.value.code == 2
+    assert "device 'gpu': expected 'auto', 'cpu', 'cuda' or 'cuda:N'" in capsys.readouterr().err
+
+
+def test_collect_says_it_runs_no_model(capsys):
+    from gap_rl.cli import collect
+
+    with pytest.raises(SystemExit):
+        collect.main(["--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert "no model runs here and there is no --device" in help_text

@@ -44,11 +44,12 @@ def test_defaults_fill_what_is_not_given_and_ints_are_accepted_as_floats():
 def test_gap_loss_settings_from_a_grid_file_reach_pretraining(monkeypatch, tmp_path):
     seen = {}
 
-    def fake_pretrain(episodes, entities, out, cfg, backbone_meta):
+    def fake_pretrain(episodes, entities, out, cfg, backbone_meta, device=None):
         seen.update(vars(cfg))
 
     monkeypatch.setattr("gap_rl.loops.pretrain.pretrain_gap", fake_pretrain)
-    monkeypatch.setattr("gap_rl.models.backbones.factory.backbone_from_config", lambda c: type("B", (), {})())
+    monkeypatch.setattr("gap_rl.models.backbones.factory.backbone_from_config",
+                        lambda c, device=None: type("B", (), {})())
     monkeypatch.setattr(experiment, "demos_with_features", lambda *a, **k: [])
     monkeypatch.setattr(experiment, "mask_entities", lambda path: ["cube", "robot"])
     monkeypatch.setattr(experiment, "select_entities", lambda eps, names, chosen: names)

@@ -227,6 +227,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     for art in artifacts:
         build_artifact(art, shared_dir)
     timings["artifacts_s"] = time.perf_counter() - t0
+    t_features = time.perf_counter()
 
     target = artifact_path(artifacts[0], shared_dir)
     method = get_method(cfg["method"])
@@ -234,6 +235,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     episodes, channels, frozen, backbones, bb_cfg = policy_inputs(
         cfg["method"], _backbone_cfg(cfg), target, shared_dir / "features", num_demos=cfg["num_demos"],
         masks=True, device=device)  # target demos carry masks: the keypoint metrics use them
+    timings["features_s"] = time.perf_counter() - t_features  # the target demos' feature cache (or frames)
     reference = backbones[CAMERAS[0]] if e2e else frozen
     provenance = reference.provenance
     pretrained = None

@@ -75,8 +75,10 @@ def main(argv=None) -> int:
 
     if args.num_envs < 1:
         p.error(f"--num-envs must be >= 1, got {args.num_envs}")
+    # built with a seed: robosuite draws some of the scene (Lift's cube size) when it builds the
+    # model, so envs built without one differ from each other (and from run to run)
     env_factory = functools.partial(make_env, args.task, image_size=args.image_size,
-                                    max_episode_steps=args.max_episode_steps)
+                                    max_episode_steps=args.max_episode_steps, seed=args.seed)
     result = evaluate_policy(env_factory, policy, backbone, EvalConfig(
         episodes=args.episodes, seed=args.seed, image_size=args.image_size, max_episode_steps=args.max_episode_steps,
         num_inference_steps=args.inference_steps, execute=args.execute, num_envs=args.num_envs,

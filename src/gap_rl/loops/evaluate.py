@@ -6,6 +6,7 @@ import time
 from dataclasses import dataclass
 
 import torch
+from tensordict import TensorDictBase
 from torchrl.envs import Compose, EnvBase, InitTracker, ParallelEnv, SerialEnv, TransformedEnv
 from tqdm.auto import tqdm
 
@@ -105,10 +106,33 @@ def _serial_episodes(env, actor, cfg: EvalConfig, max_steps: int):
             yield i, env.rollout(max_steps, actor, break_when_any_done=True)
 
 
+def _wave_rollout(env, actor, max_steps: int) -> TensorDictBase:
+    """Step every env of the batched ``env`` until each has been done once (at most
+    ``max_steps`` steps): a TensorDict ``[n, T]``.
+
+    An env done before the others is reset by TorchRL and keeps stepping; the caller
+    drops what follows its done step. (TorchRL's partial steps, which would leave it
+    alone, feed already-stacked frames back into ``CatFrames`` on a batched env and fail
+    there in torchrl 0.15.)
+    """
+    td = env.reset()
+    steps, finished = [], torch.zeros(env.batch_size.numel(), dtype=torch.bool)
+    for t in range(max_steps):
+        td = actor(td)
+        if t == max_steps - 1:
+            steps.append(env.step(td))
+            break
+        stepped, td = env.step_and_maybe_reset(td)
+        steps.append(stepped)
+        finished |= stepped["next", "done"].reshape(len(finished), -1).any(-1).cpu()
+        if finished.all():
+            break
+    return torch.stack(steps, dim=env.batch_dims)
+
+
 def _batched_episodes(env, actor, cfg: EvalConfig, max_steps: int):
     """Waves of ``n`` episodes in the ``n`` envs of a batched env: env ``j`` of the wave that
-    starts at episode ``w`` runs episode ``w + j`` with seed ``cfg.seed + w + j``, until every
-    env of the wave is done (done envs are not stepped again: TorchRL's partial steps).
+    starts at episode ``w`` runs episode ``w + j`` with seed ``cfg.seed + w + j``.
     Yields ``(i, rollout [T_i])`` per episode, as the serial path does."""
     n = env.batch_size.numel()
     for first in range(0, cfg.episodes, n):
@@ -120,7 +144,7 @@ def _batched_episodes(env, actor, cfg: EvalConfig, max_steps: int):
                 f"s + 1 (SimTaskEnv does); set_seed({seeds[0]}) over {n} envs returned {following!r}")
         actor.reset_noise(seeds)
         with torch.no_grad():
-            rollout = env.rollout(max_steps, actor, break_when_all_done=True)
+            rollout = _wave_rollout(env, actor, max_steps)
         for j in range(min(n, cfg.episodes - first)):
             done = rollout["next", "done"][j].reshape(rollout.shape[-1], -1).any(-1)
             length = int(done.nonzero()[0, 0]) + 1 if done.any() else rollout.shape[-1]
@@ -136,8 +160,10 @@ def evaluate_policy(env_or_factory, policy: DiffusionPolicy, backbone: Backbone 
     ``ParallelEnv``). Either way episode ``i`` starts from its env seed and draws its
     diffusion noise from a generator seeded with the same number, so the per-episode
     outcomes do not depend on ``num_envs``, on the order of the episodes or on the device.
-    (A simulator that carries state from one episode to the next in the same env can
-    still make a reused env differ slightly from a fresh one.)
+    Build the envs with a fixed seed (``make_env(..., seed=...)``): robosuite draws parts
+    of the scene when it builds the model (Lift's cube size), so envs built without one
+    differ by ~1e-4 m from each other whatever the episode seed, and a batched run would
+    not meet the serial one's episodes exactly.
 
     An episode counts as a success when the task's success flag is raised at any step
     (success-once, as robomimic and ManiSkill's own baselines evaluate).
