@@ -88,7 +88,10 @@ class DiffusionChunkActor(TensorDictModuleBase):
         device = module_device(self.policy)
         with torch.inference_mode():
             # a new TensorDict on the policy's device: features never go into the caller's data
-            td = td.select(*self.in_keys).to(device, non_blocking=True)
+            # plus the cameras' joined outputs when the env pipeline already wrote them
+            # (KeypointEncoder + CatKeypoints), which the policy then reads instead
+            joined = self.policy.encoder.out_key
+            td = td.select(*self.in_keys, *([joined] if joined in td.keys() else [])).to(device, non_blocking=True)
             if self.encoder is not None:
                 td = self.encoder(td)
             chunk = self._denoise_chunk(td, self._generators_for(rows))

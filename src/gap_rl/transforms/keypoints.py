@@ -25,6 +25,8 @@ from torch import nn
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import CatTensors, Transform
 
+from gap_rl.devices import module_device
+
 #: the leaf an adapter writes under its camera: keypoints ``[..., K, 2]`` or a vector ``[..., D]``
 KEYPOINTS, EMBEDDING = "keypoints", "embedding"
 
@@ -87,8 +89,14 @@ class KeypointEncoder(Transform):
         return self
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        """Runs on the adapters' device; the outputs land on the input's device (the env's)."""
+        device = module_device(self.adapters)
+        inputs = next_tensordict.select(*self.in_keys, strict=False)
         with torch.no_grad():
-            return apply_adapters(self.adapters, next_tensordict, self.in_leaf, self.out_leaf)
+            out = apply_adapters(self.adapters, inputs.to(device), self.in_leaf, self.out_leaf)
+        for in_key, out_key in zip(self.in_keys, self.out_keys):
+            next_tensordict.set(out_key, out.get(out_key).to(next_tensordict.get(in_key).device))
+        return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         return self._call(tensordict_reset)
