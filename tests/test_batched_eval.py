@@ -5,7 +5,8 @@ import functools
 import pytest
 import torch
 
-from gap_rl.loops.evaluate import EvalConfig, evaluate_policy
+from gap_rl.config import EvalConfig
+from gap_rl.loops.evaluate import evaluate_policy
 from gap_rl.methods import build_policy
 from gap_rl.models.backbones.factory import backbone_from_config
 
@@ -44,9 +45,9 @@ def _tiny_policy(action_dim=7, proprio_dim=9):
                         policy_cfg={"down_dims": (16, 32), "step_embed_dim": 16})
 
 
-def _evaluate(factory, policy, backbone, **cfg):
+def _evaluate(factory, policy, backbone, execute=8, **cfg):
     actions = {}
-    result = evaluate_policy(factory, policy, backbone, EvalConfig(num_inference_steps=2, **cfg),
+    result = evaluate_policy(factory, policy, backbone, EvalConfig(num_inference_steps=2, **cfg), execute=execute,
                              on_rollout=lambda i, rollout, success: actions.__setitem__(i, rollout["action"]))
     return result, [actions[i] for i in range(len(actions))]
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from gap_rl import experiment
-from gap_rl.config import ConfigError, RunConfig
+from gap_rl.config import ConfigError, ProxyConfig, RunConfig, TrainConfig, read_section
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -44,8 +44,8 @@ def test_defaults_fill_what_is_not_given_and_ints_are_accepted_as_floats():
 def test_gap_loss_settings_from_a_grid_file_reach_pretraining(monkeypatch, tmp_path):
     seen = {}
 
-    def fake_pretrain(episodes, entities, out, cfg, backbone_meta, device=None):
-        seen.update(vars(cfg))
+    def fake_pretrain(episodes, entities, out, proxy, adapter, *, backbone_meta, cameras, device=None):
+        seen.update(vars(proxy))
 
     monkeypatch.setattr("gap_rl.loops.pretrain.pretrain_gap", fake_pretrain)
     monkeypatch.setattr("gap_rl.models.backbones.factory.backbone_from_config",
@@ -74,3 +74,16 @@ def test_a_typo_in_a_grid_file_stops_the_grid_before_anything_runs(tmp_path):
                          capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert out.returncode != 0
     assert "unknown key 'train.stepz'" in out.stdout + out.stderr
+
+
+def test_one_section_reads_as_the_whole_config_does_and_resolves_its_budget():
+    assert read_section(ProxyConfig, {"steps": 5}, "proxy") == ProxyConfig(steps=5)
+    with pytest.raises(ConfigError, match="unknown key 'proxy.stepz'"):
+        read_section(ProxyConfig, {"stepz": 5}, "proxy")
+    train = TrainConfig(steps=None, epochs=3, batch_size=64, snapshot_at=[400, 100, 900])
+    assert train.resolve_steps(frames=1000) == 3 * 16  # 1000 frames at batch 64: 16 batches an epoch
+    assert TrainConfig(steps=700).resolve_steps(frames=1) == 700
+    assert train.snapshots(500) == [100, 400]  # in order, those before the end only
+    with pytest.raises(ConfigError, match="'train.warmup_steps': must be >= 0"):
+        RunConfig.from_dict({"train": {"warmup_steps": -1}})
+

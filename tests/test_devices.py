@@ -19,8 +19,9 @@ from gap_rl.config import ConfigError, RunConfig
 from gap_rl.data.feature_cache import cached_features
 from gap_rl.data.synthetic import ENTITIES, synthetic_episodes
 from gap_rl.devices import DeviceError, check_device_name, module_device, resolve_device
-from gap_rl.loops.pretrain import PretrainConfig, pretrain_gap
-from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
+from gap_rl.config import AdapterConfig, ProxyConfig, TrainConfig
+from gap_rl.loops.pretrain import pretrain_gap
+from gap_rl.loops.train_policy import train_policy
 from gap_rl.methods import build_policy
 from gap_rl.models.backbones.factory import backbone_from_config
 from gap_rl.policy.actor import DiffusionChunkActor
@@ -136,9 +137,10 @@ def test_bf16_autocast_changes_the_features_and_their_cache_entry(tmp_path):
 def test_gap_pretraining_runs_on_the_given_device(tmp_path, device):
     episodes, _ = cached_features(synthetic_episodes(3, 4, size=32), backbone_from_config(TINY), CAMS,
                                   tmp_path / "cache", {"path": "synthetic"})
-    cfg = PretrainConfig(steps=2, batch_size=4, num_keypoints=4, hidden_channels=8, checkpoint_every=2)
+    proxy, adapter = ProxyConfig(steps=2, batch_size=4), AdapterConfig(num_keypoints=4, hidden_channels=8)
     with default_device_meta():
-        summary = pretrain_gap(episodes, ENTITIES, tmp_path / "gap", cfg, backbone_meta={}, device=device)
+        summary = pretrain_gap(episodes, ENTITIES, tmp_path / "gap", proxy, adapter, checkpoint_every=2,
+                               backbone_meta={}, device=device)
     assert summary["fit"]["finished"] and summary["fit"]["steps"] == 2
     assert torch.isfinite(torch.tensor(summary["fit"]["last"]["loss"]))
 
@@ -148,7 +150,7 @@ def test_policy_training_runs_on_the_given_device(tmp_path, device):
     episodes, _ = cached_features(synthetic_episodes(2, 20, size=32), backbone_from_config(TINY), CAMS,
                                   tmp_path / "cache", {"path": "synthetic"})
     policy = _tiny_policy()
-    cfg = PolicyTrainConfig(steps=2, batch_size=4, checkpoint_every=2, warmup_steps=0)
+    cfg = TrainConfig(steps=2, batch_size=4, checkpoint_every=2, warmup_steps=0)
     with default_device_meta():
         summary = train_policy(episodes, policy, tmp_path / "train", cfg, device=device)
     assert module_device(policy).type == device and module_device(summary["ema_policy"]).type == device

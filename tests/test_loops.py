@@ -3,9 +3,10 @@ import torch
 
 from gap_rl.data.feature_cache import cached_features
 from gap_rl.data.synthetic import ENTITIES, synthetic_episodes
-from gap_rl.loops.evaluate import EvalConfig, evaluate_policy
-from gap_rl.loops.pretrain import PretrainConfig, pretrain_gap
-from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
+from gap_rl.config import AdapterConfig, EvalConfig, ProxyConfig, TrainConfig
+from gap_rl.loops.evaluate import evaluate_policy
+from gap_rl.loops.pretrain import pretrain_gap
+from gap_rl.loops.train_policy import train_policy
 from gap_rl.methods import build_policy
 from gap_rl.models.adapters.io import load_adapters
 from gap_rl.models.backbones.factory import backbone_from_config
@@ -55,8 +56,10 @@ def _features(episodes, tmp_path, cfg=None):
 def test_gap_pretraining_loop_moves_keypoints_onto_masks(tmp_path):
     episodes = synthetic_episodes(5, 40, size=64)
     with_feats, backbone = _features(episodes, tmp_path, {**TINY, "input_size": 64})
-    cfg = PretrainConfig(steps=250, batch_size=32, lr=3e-3, num_keypoints=8, hidden_channels=128, checkpoint_every=100)
-    summary = pretrain_gap(with_feats, ENTITIES, tmp_path / "gap", cfg, backbone_meta={"provenance": backbone.provenance})
+    proxy = ProxyConfig(steps=250, batch_size=32, lr=3e-3)
+    adapter = AdapterConfig(num_keypoints=8, hidden_channels=128)
+    summary = pretrain_gap(with_feats, ENTITIES, tmp_path / "gap", proxy, adapter, checkpoint_every=100,
+                           backbone_meta={"provenance": backbone.provenance})
     for cam in CAMS:
         for name in ENTITIES:
             before = summary["keypoints_before"][cam][name]["on_mask"]
@@ -76,7 +79,7 @@ def _tiny_policy(seed=0):
 
 def test_killed_training_resumes_to_the_same_weights(tmp_path):
     episodes, _ = _features(synthetic_episodes(2, 20, size=32), tmp_path)
-    cfg = PolicyTrainConfig(steps=12, batch_size=8, checkpoint_every=4, warmup_steps=0)
+    cfg = TrainConfig(steps=12, batch_size=8, checkpoint_every=4, warmup_steps=0)
     unbroken = train_policy(episodes, _tiny_policy(), tmp_path / "a", cfg)
     # "killed" after 6 steps: the checkpoint from step 4 survives, steps 5-6 are lost
     partial = train_policy(episodes, _tiny_policy(), tmp_path / "b", cfg, stop_after=6)

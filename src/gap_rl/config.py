@@ -71,23 +71,48 @@ class PolicyConfig:
 
 @dataclass
 class TrainConfig:
+    """Policy training (also what :func:`gap_rl.loops.train_policy.train_policy` takes)."""
+
     steps: int | None = 3000
     epochs: int | None = None  # used when steps is null: one epoch = one pass over the demo frames
     batch_size: int = 64
     lr: float = 3e-4
+    weight_decay: float = 1e-6
+    warmup_steps: int = 100  # linear warm-up, at most a tenth of the steps
     checkpoint_every: int = 500
     ema_decay: float = 0.999
     snapshot_at: list = field(default_factory=list)  # EMA snapshots evaluated for the steps curve
 
+    def resolve_steps(self, frames: int) -> int:
+        """``steps``, or ``epochs`` passes over ``frames`` demo frames at ``batch_size``."""
+        if self.steps is not None:
+            return int(self.steps)
+        return int(self.epochs) * -(-int(frames) // int(self.batch_size))
+
+    def snapshots(self, steps: int) -> list[int]:
+        """The snapshot steps that fall before the end of a ``steps``-step run, in order."""
+        return sorted(int(s) for s in self.snapshot_at if int(s) < steps)
+
 
 @dataclass
-class EvalSettings:
+class EvalConfig:
+    """Evaluation episodes (also what :func:`gap_rl.loops.evaluate.evaluate_policy` takes)."""
+
     episodes: int = 20
-    seed: int = 100_000
+    seed: int = 100_000  # episode i runs with env seed (and diffusion-noise seed) seed + i
     num_inference_steps: int = 10
     max_episode_steps: int | None = None  # None: the task's limit
     num_envs: int = 1  # episodes run side by side (batched policy calls); the same seeded episodes as 1
     parallel_envs: bool = False  # num_envs > 1: one worker process per env (ParallelEnv) rather than one process
+    #: run the backbone and adapters in the env on every frame (the plain transform
+    #: composition) rather than in the actor when it replans; both give the same actions
+    encode_every_step: bool = False
+
+
+def read_section(cls, raw: dict | None, name: str):
+    """One section of the run config (e.g. ``read_section(ProxyConfig, cfg["proxy"], "proxy")``),
+    checked as :meth:`RunConfig.from_dict` checks it; unknown keys are named ``name.key``."""
+    return _build(cls, raw or {}, f"{name}.")
 
 
 @dataclass
@@ -107,7 +132,7 @@ class RunConfig:
     adapter: AdapterConfig = field(default_factory=AdapterConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
-    eval: EvalSettings = field(default_factory=EvalSettings)
+    eval: EvalConfig = field(default_factory=EvalConfig)
 
     @classmethod
     def from_dict(cls, raw: dict | None) -> "RunConfig":
@@ -138,6 +163,9 @@ class RunConfig:
         for key in ("lambda_center", "lambda_spread", "lambda_div", "delta_min"):
             if getattr(self.proxy, key) < 0:
                 raise ConfigError(f"run config 'proxy.{key}': must be >= 0, got {getattr(self.proxy, key)!r}")
+        for key in ("weight_decay", "warmup_steps"):
+            if getattr(self.train, key) < 0:
+                raise ConfigError(f"run config 'train.{key}': must be >= 0, got {getattr(self.train, key)!r}")
         if not 0 <= self.train.ema_decay < 1:
             raise ConfigError(f"run config 'train.ema_decay': must be in [0, 1), got {self.train.ema_decay!r}")
         if self.train.steps is None and not self.train.epochs:

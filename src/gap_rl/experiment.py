@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 
 from gap_rl.atomic import atomic_write_json
-from gap_rl.config import RunConfig
+from gap_rl.config import AdapterConfig, ProxyConfig, RunConfig, TrainConfig, read_section
 from gap_rl.devices import device_record, resolve_device
 from gap_rl.filelock import exclusive_lock
 from gap_rl.loops.datasets import CAMERAS, demos_with_features, mask_entities, policy_inputs, select_entities
@@ -164,24 +164,21 @@ def build_artifact(artifact: Artifact, shared_dir: Path) -> Path:
 
 
 def _pretrain_gap_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Path, device=None) -> None:
-    from gap_rl.loops.pretrain import PretrainConfig, pretrain_gap
+    from gap_rl.loops.pretrain import pretrain_gap
     from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
 
     backbone = backbone_from_config(c["backbone"], device=device)
     episodes = demos_with_features(demos_path, backbone, shared_dir / "features")
-    p, a = c["proxy"], c["adapter"]
-    entities = select_entities(episodes, mask_entities(demos_path), p.get("entities"))
-    cfg = PretrainConfig(steps=p["steps"], batch_size=p["batch_size"], lr=p["lr"], terms=tuple(p["terms"]),
-                         num_keypoints=a["num_keypoints"], hidden_channels=a["hidden_channels"],
-                         learnable_temperature=a["learnable_temperature"], lambda_center=p["lambda_center"],
-                         lambda_spread=p["lambda_spread"], lambda_div=p["lambda_div"], delta_min=p["delta_min"],
-                         spread_scale=p["spread_scale"], seed=p["seed"], cameras=list(CAMERAS))
-    pretrain_gap(episodes, entities, out, cfg, backbone_meta=backbone_meta(c["backbone"], backbone), device=device)
+    proxy = read_section(ProxyConfig, c["proxy"], "proxy")
+    adapter = read_section(AdapterConfig, c["adapter"], "adapter")
+    entities = select_entities(episodes, mask_entities(demos_path), proxy.entities)
+    pretrain_gap(episodes, entities, out, proxy, adapter, cameras=CAMERAS,
+                 backbone_meta=backbone_meta(c["backbone"], backbone), device=device)
 
 
 def _pretrain_policy_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Path, device=None) -> None:
     """Table IV's baseline: the adapter trained with the action loss on the proxy demos."""
-    from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
+    from gap_rl.loops.train_policy import train_policy
     from gap_rl.models.adapters.io import adapter_spec, save_adapters
     from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
 
@@ -192,8 +189,8 @@ def _pretrain_policy_artifact(c: dict, demos_path: Path, out: Path, shared_dir: 
     pooler = c["adapter"].get("pooler", "ss")  # the from-scratch method with that pooler: ss or afa
     policy = build_policy(pooler, cameras=CAMERAS, channels=channels, proprio_dim=episodes[0]["observation"].shape[-1],
                           action_dim=episodes[0]["action"].shape[-1], adapter_cfg=c["adapter"], policy_cfg=c["policy"])
-    summary = train_policy(episodes, policy, out, PolicyTrainConfig(steps=c["proxy"]["policy_steps"],
-                                                                     seed=c["proxy"]["seed"]), device=device)
+    summary = train_policy(episodes, policy, out, TrainConfig(steps=c["proxy"]["policy_steps"]),
+                           seed=c["proxy"]["seed"], device=device)
     trained = summary["ema_policy"].encoder.poolers
     save_adapters(out / "adapter", {cam: trained[cam] for cam in CAMERAS}, {
         **adapter_spec(trained[CAMERAS[0]]),
@@ -211,7 +208,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     from torchrl.record.loggers.csv import CSVLogger
 
     from gap_rl.loops.pretrain import keypoint_quality
-    from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
+    from gap_rl.loops.train_policy import train_policy
     from gap_rl.models.adapters.io import load_adapters
     from gap_rl.models.backbones.factory import backbone_meta
     from gap_rl.loops.train_policy import snapshot_path
@@ -254,17 +251,11 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
         keypoints["before_finetune"] = keypoint_quality(policy.encoder.poolers, episodes[-1:], CAMERAS, entities)
 
     t1 = time.perf_counter()
-    tr = cfg["train"]
-    steps = tr.get("steps")
-    if steps is None:  # an epoch = one pass over the demo frames
-        frames = sum(ep.batch_size[0] for ep in episodes)
-        steps = int(tr["epochs"]) * -(-frames // int(tr["batch_size"]))
-    snapshot_at = sorted(int(s) for s in tr["snapshot_at"] if int(s) < steps)
-    train_cfg = PolicyTrainConfig(steps=steps, batch_size=tr["batch_size"], lr=tr["lr"],
-                                  checkpoint_every=tr["checkpoint_every"], ema_decay=tr["ema_decay"], seed=cfg["seed"],
-                                  snapshot_at=tuple(snapshot_at))
-    summary = train_policy(episodes, policy, run_dir, train_cfg, logger=CSVLogger("train", log_dir=str(run_dir)),
-                           device=device)
+    train_cfg = read_section(TrainConfig, cfg["train"], "train")
+    steps = train_cfg.resolve_steps(sum(ep.batch_size[0] for ep in episodes))
+    snapshot_at = train_cfg.snapshots(steps)
+    summary = train_policy(episodes, policy, run_dir, train_cfg, seed=cfg["seed"],
+                           logger=CSVLogger("train", log_dir=str(run_dir)), device=device)
     timings["train_s"] = time.perf_counter() - t1
     trained = summary["ema_policy"]
     save_policy(run_dir / "policy", trained, policy_meta(

@@ -20,6 +20,10 @@ import sys
 from pathlib import Path
 
 from gap_rl.cli._common import add_device_arg
+from gap_rl.config import DataConfig, EvalConfig, PolicyConfig
+
+# the run config's defaults are this command's defaults
+EVAL, DATA, POLICY = EvalConfig(), DataConfig(), PolicyConfig()
 
 
 def main(argv=None) -> int:
@@ -27,14 +31,14 @@ def main(argv=None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--policy", required=True, help="policy folder written by gap_rl.train")
     p.add_argument("--task", required=True)
-    p.add_argument("--episodes", type=int, default=20)
-    p.add_argument("--seed", type=int, default=100_000)
-    p.add_argument("--image-size", type=int, default=84)
-    p.add_argument("--max-episode-steps", type=int, default=None)
-    p.add_argument("--inference-steps", type=int, default=10, help="DDIM steps per action chunk")
-    p.add_argument("--execute", type=int, default=8, help="actions run per chunk before replanning")
+    p.add_argument("--episodes", type=int, default=EVAL.episodes)
+    p.add_argument("--seed", type=int, default=EVAL.seed, help="episode i runs with seed + i")
+    p.add_argument("--image-size", type=int, default=DATA.image_size)
+    p.add_argument("--max-episode-steps", type=int, default=EVAL.max_episode_steps)
+    p.add_argument("--inference-steps", type=int, default=EVAL.num_inference_steps, help="DDIM steps per action chunk")
+    p.add_argument("--execute", type=int, default=POLICY.execute, help="actions run per chunk before replanning")
     p.add_argument("--weights", default="meta", help="backbone weights: 'meta' (as recorded), 'pretrained', a path")
-    p.add_argument("--num-envs", type=int, default=1,
+    p.add_argument("--num-envs", type=int, default=EVAL.num_envs,
                    help="episodes run side by side in a TorchRL SerialEnv (default 1: one env, episode after episode)")
     p.add_argument("--parallel-envs", action="store_true",
                    help="with --num-envs > 1: one worker process per env (TorchRL ParallelEnv)")
@@ -46,7 +50,7 @@ def main(argv=None) -> int:
 
     from gap_rl.atomic import atomic_write_json
     from gap_rl.envs import make_env
-    from gap_rl.loops.evaluate import EvalConfig, evaluate_policy
+    from gap_rl.loops.evaluate import evaluate_policy
     from gap_rl.models.backbones.factory import backbone_from_meta
     from gap_rl.policy.io import load_policy
     from gap_rl.viz.predictor import weights_from_meta
@@ -80,9 +84,9 @@ def main(argv=None) -> int:
     env_factory = functools.partial(make_env, args.task, image_size=args.image_size,
                                     max_episode_steps=args.max_episode_steps, seed=args.seed)
     result = evaluate_policy(env_factory, policy, backbone, EvalConfig(
-        episodes=args.episodes, seed=args.seed, image_size=args.image_size, max_episode_steps=args.max_episode_steps,
-        num_inference_steps=args.inference_steps, execute=args.execute, num_envs=args.num_envs,
-        parallel_envs=args.parallel_envs, device=args.device), on_rollout=on_rollout)
+        episodes=args.episodes, seed=args.seed, max_episode_steps=args.max_episode_steps,
+        num_inference_steps=args.inference_steps, num_envs=args.num_envs, parallel_envs=args.parallel_envs),
+        execute=args.execute, device=args.device, on_rollout=on_rollout)
     result["policy"] = str(args.policy)
     result["backbone_provenance"] = meta["backbone"].get("provenance")
     if args.out:

@@ -16,7 +16,11 @@ import json
 import sys
 
 from gap_rl.cli._common import add_backbone_args, add_device_arg, backbone_config
+from gap_rl.config import AdapterConfig, ProxyConfig
 from gap_rl.objectives import GAP_TERMS
+
+# the run config's defaults are this command's defaults
+PROXY, ADAPTER = ProxyConfig(), AdapterConfig()
 
 
 def main(argv=None) -> int:
@@ -26,13 +30,13 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True)
     p.add_argument("--num-demos", type=int, default=None, help="first N demos (default all)")
     p.add_argument("--entities", nargs="+", default=None, help="mask entities to supervise, in group order")
-    p.add_argument("--terms", nargs="+", default=list(GAP_TERMS), choices=GAP_TERMS)
-    p.add_argument("--steps", type=int, default=10_000)
-    p.add_argument("--batch-size", type=int, default=64)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--num-keypoints", type=int, default=16)
-    p.add_argument("--hidden", type=int, default=256, help="adapter hidden channels")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--terms", nargs="+", default=list(PROXY.terms), choices=GAP_TERMS)
+    p.add_argument("--steps", type=int, default=PROXY.steps)
+    p.add_argument("--batch-size", type=int, default=PROXY.batch_size)
+    p.add_argument("--lr", type=float, default=PROXY.lr)
+    p.add_argument("--num-keypoints", type=int, default=ADAPTER.num_keypoints)
+    p.add_argument("--hidden", type=int, default=ADAPTER.hidden_channels, help="adapter hidden channels")
+    p.add_argument("--seed", type=int, default=PROXY.seed)
     p.add_argument("--cache-dir", default=None, help="feature cache (default ~/.cache/gap_rl/features)")
     add_backbone_args(p)
     add_device_arg(p)
@@ -42,7 +46,7 @@ def main(argv=None) -> int:
 
     from gap_rl.devices import device_record, resolve_device
     from gap_rl.loops.datasets import default_cache_dir, demos_with_features, mask_entities, select_entities
-    from gap_rl.loops.pretrain import PretrainConfig, pretrain_gap
+    from gap_rl.loops.pretrain import pretrain_gap
     from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
 
     device = resolve_device(args.device)
@@ -50,10 +54,11 @@ def main(argv=None) -> int:
     backbone = backbone_from_config(bb_cfg, device=device)
     episodes = demos_with_features(args.data, backbone, args.cache_dir or default_cache_dir(), num_demos=args.num_demos)
     entities = select_entities(episodes, mask_entities(args.data), args.entities)
-    cfg = PretrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, terms=tuple(args.terms),
-                         num_keypoints=args.num_keypoints, hidden_channels=args.hidden, seed=args.seed)
+    proxy = ProxyConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, terms=list(args.terms),
+                        entities=args.entities, seed=args.seed)
+    adapter = AdapterConfig(num_keypoints=args.num_keypoints, hidden_channels=args.hidden)
     logger = CSVLogger("pretrain", log_dir=args.out)
-    summary = pretrain_gap(episodes, entities, args.out, cfg, backbone_meta=backbone_meta(bb_cfg, backbone),
+    summary = pretrain_gap(episodes, entities, args.out, proxy, adapter, backbone_meta=backbone_meta(bb_cfg, backbone),
                            logger=logger, device=device)
     report = {k: summary[k] for k in ("keypoints_before", "keypoints_after") if k in summary}
     print(json.dumps({"adapter": f"{args.out}/adapter", "backbone_pretrained": backbone.provenance["pretrained"],

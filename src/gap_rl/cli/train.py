@@ -17,7 +17,11 @@ import json
 import sys
 
 from gap_rl.cli._common import add_backbone_args, add_device_arg, backbone_config
+from gap_rl.config import AdapterConfig, PolicyConfig, TrainConfig
 from gap_rl.methods import INIT_FROM_PRETRAINED, METHODS
+
+# the run config's defaults are this command's defaults
+TRAIN, ADAPTER, POLICY = TrainConfig(), AdapterConfig(), PolicyConfig()
 
 
 def main(argv=None) -> int:
@@ -28,12 +32,12 @@ def main(argv=None) -> int:
     p.add_argument("--num-demos", type=int, required=True)
     p.add_argument("--method", choices=METHODS, default="gap")
     p.add_argument("--adapter", help="adapter checkpoint folder (gap, policy_pretrain)")
-    p.add_argument("--steps", type=int, default=3000)
-    p.add_argument("--batch-size", type=int, default=64)
-    p.add_argument("--lr", type=float, default=3e-4)
-    p.add_argument("--num-keypoints", type=int, default=16)
-    p.add_argument("--hidden", type=int, default=256)
-    p.add_argument("--down-dims", type=int, nargs="+", default=[256, 512, 1024])
+    p.add_argument("--steps", type=int, default=TRAIN.steps)
+    p.add_argument("--batch-size", type=int, default=TRAIN.batch_size)
+    p.add_argument("--lr", type=float, default=TRAIN.lr)
+    p.add_argument("--num-keypoints", type=int, default=ADAPTER.num_keypoints)
+    p.add_argument("--hidden", type=int, default=ADAPTER.hidden_channels, help="adapter hidden channels")
+    p.add_argument("--down-dims", type=int, nargs="+", default=POLICY.down_dims)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cache-dir", default=None)
     add_backbone_args(p)
@@ -45,7 +49,7 @@ def main(argv=None) -> int:
 
     from gap_rl.devices import device_record, resolve_device
     from gap_rl.loops.datasets import CAMERAS, default_cache_dir, policy_inputs
-    from gap_rl.loops.train_policy import PolicyTrainConfig, train_policy
+    from gap_rl.loops.train_policy import train_policy
     from gap_rl.methods import build_policy, trainable_parameters
     from gap_rl.models.adapters.io import load_adapters
     from gap_rl.models.backbones.factory import backbone_meta
@@ -74,8 +78,8 @@ def main(argv=None) -> int:
     policy = build_policy(args.method, cameras=CAMERAS, channels=channels, proprio_dim=episodes[0]["observation"].shape[-1],
                           action_dim=episodes[0]["action"].shape[-1], adapter_cfg=adapter_cfg, policy_cfg=policy_cfg,
                           e2e_backbones=backbones, pretrained_adapters=pretrained)
-    cfg = PolicyTrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed)
-    summary = train_policy(episodes, policy, args.out, cfg, logger=CSVLogger("train", log_dir=args.out),
+    cfg = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr)
+    summary = train_policy(episodes, policy, args.out, cfg, seed=args.seed, logger=CSVLogger("train", log_dir=args.out),
                            device=device)
     trained = summary["ema_policy"]
     save_policy(f"{args.out}/policy", trained, policy_meta(

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import Compose, EnvBase, InitTracker, ParallelEnv, SerialEnv, TransformedEnv
 from tqdm.auto import tqdm
 
+from gap_rl.config import EvalConfig, PolicyConfig
 from gap_rl.devices import device_record, resolve_device
 from gap_rl.models.backbones import Backbone
 from gap_rl.policy import DiffusionPolicy
@@ -17,26 +17,6 @@ from gap_rl.policy.actor import DiffusionChunkActor, RecedingHorizonActor, reced
 from gap_rl.transforms import KeypointEncoder, VFMEncoder
 from gap_rl.transforms.keypoints import KEYPOINTS, cat_cameras
 from gap_rl.transforms.history import frame_history
-
-
-@dataclass
-class EvalConfig:
-    episodes: int = 20
-    seed: int = 100_000
-    image_size: int = 84
-    max_episode_steps: int | None = None
-    num_inference_steps: int = 10
-    execute: int = 8
-    #: run the backbone in the env on every frame (the plain transform composition)
-    #: rather than in the actor when it replans; both give the same actions
-    encode_every_step: bool = False
-    #: episodes run side by side in one batched env (one policy call for all of them);
-    #: the same seeded episodes, hence the same success rate, as 1
-    num_envs: int = 1
-    #: with num_envs > 1: TorchRL ParallelEnv (a worker process per env) instead of SerialEnv
-    parallel_envs: bool = False
-    #: where the policy (and backbone) run; the env stays on the host
-    device: str = "auto"
 
 
 def policy_env(base_env, policy: DiffusionPolicy, backbone: Backbone | None, *, keep_pixels: bool = False,
@@ -156,8 +136,12 @@ def _batched_episodes(env, actor, cfg: EvalConfig, max_steps: int):
 
 
 def evaluate_policy(env_or_factory, policy: DiffusionPolicy, backbone: Backbone | None, cfg: EvalConfig,
-                    *, on_rollout=None) -> dict:
+                    *, execute: int = PolicyConfig.execute, device: str | torch.device | None = "auto",
+                    on_rollout=None) -> dict:
     """Success rate over ``cfg.episodes`` episodes with seeds ``cfg.seed + i``.
+
+    ``cfg`` is the run config's ``eval`` section; ``execute`` (actions run per replan) is
+    the policy's setting; the policy (and backbone) run on ``device``, the env on the host.
 
     ``env_or_factory``: an env, or a function building one (needed for ``cfg.num_envs > 1``,
     which runs the episodes ``num_envs`` at a time in a TorchRL ``SerialEnv`` /
@@ -174,7 +158,7 @@ def evaluate_policy(env_or_factory, policy: DiffusionPolicy, backbone: Backbone 
     ``on_rollout(i, rollout, success)`` sees each episode (e.g. to write a video);
     given one, the rollouts keep their camera images.
     """
-    device = resolve_device(cfg.device)
+    device = resolve_device(device)
     base_env, owned = _episode_env(env_or_factory, cfg)
     try:
         policy.to(device).eval()
@@ -182,7 +166,7 @@ def evaluate_policy(env_or_factory, policy: DiffusionPolicy, backbone: Backbone 
             backbone.to(device)
         env = policy_env(base_env, policy, backbone, keep_pixels=on_rollout is not None,
                          encode_every_step=cfg.encode_every_step)
-        actor = policy_actor(policy, backbone, num_inference_steps=cfg.num_inference_steps, execute=cfg.execute,
+        actor = policy_actor(policy, backbone, num_inference_steps=cfg.num_inference_steps, execute=execute,
                              seed=cfg.seed, encode_every_step=cfg.encode_every_step)
         max_steps = _max_steps(base_env, cfg)
         num_envs = base_env.batch_size.numel()

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictSequential
 
+from gap_rl.config import AdapterConfig, ProxyConfig
 from gap_rl.data import make_frame_buffer
 from gap_rl.devices import module_device, on_host, resolve_device
 from gap_rl.keypoint_metrics import min_pairwise_distance, on_mask_fraction
@@ -17,28 +17,8 @@ from gap_rl.loops.datasets import features_as_float
 from gap_rl.loops.fit import FitConfig, fit
 from gap_rl.models.adapters import KeypointAdapter
 from gap_rl.models.adapters.io import save_adapters
-from gap_rl.objectives import GAP_TERMS, GAPLoss
-from gap_rl.objectives.gap import DEFAULT_DELTA_MIN, DEFAULT_SPREAD_SCALE, DEFAULT_WEIGHTS
-
-
-@dataclass
-class PretrainConfig:
-    steps: int = 10_000
-    batch_size: int = 64
-    lr: float = 1e-3
-    num_keypoints: int = 16
-    hidden_channels: int = 256
-    learnable_temperature: bool = False
-    terms: Sequence[str] = GAP_TERMS
-    lambda_center: float = DEFAULT_WEIGHTS["center"]
-    lambda_spread: float = DEFAULT_WEIGHTS["spread"]
-    lambda_div: float = DEFAULT_WEIGHTS["div"]
-    delta_min: float = DEFAULT_DELTA_MIN
-    spread_scale: float = DEFAULT_SPREAD_SCALE
-    holdout_episodes: int = 1
-    checkpoint_every: int = 500
-    seed: int = 0
-    cameras: Sequence[str] = field(default_factory=lambda: ["agentview", "wrist"])
+from gap_rl.objectives import GAPLoss
+from gap_rl.transforms.keypoints import adapter_modules
 
 
 @torch.no_grad()
@@ -61,49 +41,54 @@ def pretrain_gap(
     episodes: Sequence[TensorDictBase],
     entities: Sequence[str],
     out_dir: str | Path,
-    cfg: PretrainConfig,
+    proxy: ProxyConfig,
+    adapter: AdapterConfig,
     *,
     backbone_meta: dict,
+    cameras: Sequence[str] = ("agentview", "wrist"),
+    holdout_episodes: int = 1,
+    checkpoint_every: int = 500,
     logger=None,
     stop_after: int | None = None,
     device: torch.device | str | None = None,
 ) -> dict:
     """Train adapters with GAPLoss on episodes carrying ``(cam, "features")`` and ``(cam, "masks")``.
 
-    The last ``holdout_episodes`` episodes are held out for the keypoint-quality report.
-    Saves the adapters (see :mod:`gap_rl.models.adapters.io`) in ``out_dir/adapter`` and
-    returns a summary with the report before and after training. The adapters are
+    ``proxy`` (steps, batch size, lr, the loss's terms and weights, seed) and ``adapter``
+    (keypoints, width, temperature) are the run config's sections, whose defaults are the
+    grid's. The last ``holdout_episodes`` episodes are held out for the keypoint-quality
+    report. Saves the adapters (see :mod:`gap_rl.models.adapters.io`) in ``out_dir/adapter``
+    and returns a summary with the report before and after training. The adapters are
     built on the host (the same init on every device) and train on ``device``
     (default ``"auto"``).
     """
     device = resolve_device(device)
-    cameras = list(cfg.cameras)
-    if len(episodes) <= cfg.holdout_episodes:
-        raise ValueError(f"need more than {cfg.holdout_episodes} proxy episodes, got {len(episodes)}")
-    train_eps, held_out = episodes[: -cfg.holdout_episodes or None], episodes[-cfg.holdout_episodes:]
+    cameras = list(cameras)
+    if len(episodes) <= holdout_episodes:
+        raise ValueError(f"need more than {holdout_episodes} proxy episodes, got {len(episodes)}")
+    train_eps, held_out = episodes[: -holdout_episodes or None], episodes[-holdout_episodes:]
     channels = train_eps[0].get((cameras[0], "features")).shape[-3]
-    kwargs = dict(in_channels=channels, num_keypoints=cfg.num_keypoints, hidden_channels=cfg.hidden_channels,
-                  learnable_temperature=cfg.learnable_temperature)
-    torch.manual_seed(cfg.seed)
+    kwargs = dict(in_channels=channels, num_keypoints=adapter.num_keypoints, hidden_channels=adapter.hidden_channels,
+                  learnable_temperature=adapter.learnable_temperature)
+    torch.manual_seed(proxy.seed)
     with on_host():
         adapters = {cam: KeypointAdapter(**kwargs) for cam in cameras}
-        network = TensorDictSequential(*[
-            TensorDictModule(adapters[cam], in_keys=[(cam, "features")], out_keys=[(cam, "keypoints")])
-            for cam in cameras
-        ])
         loss = GAPLoss(
-            network, cameras=cameras, lambda_center=cfg.lambda_center, lambda_spread=cfg.lambda_spread,
-            lambda_div=cfg.lambda_div, delta_min=cfg.delta_min, spread_scale=cfg.spread_scale, terms=cfg.terms,
+            adapter_modules(adapters), cameras=cameras, lambda_center=proxy.lambda_center,
+            lambda_spread=proxy.lambda_spread, lambda_div=proxy.lambda_div, delta_min=proxy.delta_min,
+            spread_scale=proxy.spread_scale, terms=tuple(proxy.terms),
         )
     loss.to(device)
     before = keypoint_quality(adapters, held_out, cameras, entities)
     keys = [(cam, k) for cam in cameras for k in ("features", "masks")]
-    buffer = make_frame_buffer(train_eps, keys=keys, batch_size=cfg.batch_size, seed=cfg.seed, device=device)
-    fit_cfg = FitConfig(steps=cfg.steps, lr=cfg.lr, checkpoint_every=cfg.checkpoint_every, seed=cfg.seed,
-                        log_every=min(50, cfg.steps))
+    buffer = make_frame_buffer(train_eps, keys=keys, batch_size=proxy.batch_size, seed=proxy.seed, device=device)
+    fit_cfg = FitConfig(steps=proxy.steps, lr=proxy.lr, checkpoint_every=checkpoint_every, seed=proxy.seed,
+                        log_every=min(50, proxy.steps))
     result = fit(loss, buffer, fit_cfg, Path(out_dir) / "train", logger=logger, desc="gap",
                  prepare=lambda b: features_as_float(b, cameras), stop_after=stop_after, device=device)
-    summary = {"config": asdict(cfg), "fit": {k: v for k, v in result.items() if k != "ema"}}
+    summary = {"config": {"proxy": asdict(proxy), "adapter": asdict(adapter), "cameras": cameras,
+                          "holdout_episodes": holdout_episodes},
+               "fit": {k: v for k, v in result.items() if k != "ema"}}
     if not result["finished"]:
         return summary
     after = keypoint_quality(adapters, held_out, cameras, entities)

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
 
+from gap_rl.config import TrainConfig
 from gap_rl.data import make_sequence_buffer
 from gap_rl.devices import resolve_device
 from gap_rl.loops.datasets import features_as_float
@@ -16,19 +17,6 @@ from gap_rl.loops.fit import FitConfig, fit
 from gap_rl.objectives.diffusion import DiffusionPolicyLoss
 from gap_rl.policy import DiffusionPolicy
 from gap_rl.policy.io import save_policy_weights
-
-
-@dataclass
-class PolicyTrainConfig:
-    steps: int = 3000
-    batch_size: int = 64
-    lr: float = 3e-4
-    weight_decay: float = 1e-6
-    warmup_steps: int = 100
-    ema_decay: float = 0.999
-    checkpoint_every: int = 500
-    seed: int = 0
-    snapshot_at: tuple[int, ...] = ()  # EMA policy weights kept at these steps (snapshots/)
 
 
 SNAPSHOT_DIR = "snapshots"
@@ -42,14 +30,17 @@ def train_policy(
     episodes: Sequence[TensorDictBase],
     policy: DiffusionPolicy,
     out_dir: str | Path,
-    cfg: PolicyTrainConfig,
+    cfg: TrainConfig,
     *,
+    seed: int = 0,
     logger=None,
     stop_after: int | None = None,
     device: torch.device | str | None = None,
 ) -> dict:
     """Fit the normalisers on the demos, then train with ``DiffusionPolicyLoss`` on ``device``
-    (default ``"auto"``; ``policy`` is moved there in place).
+    (default ``"auto"``; ``policy`` is moved there in place). ``cfg`` is the run config's
+    ``train`` section (its defaults are the grid's); ``seed`` orders the batches and the noise.
+    EMA weights are kept at ``cfg.snapshot_at`` steps (``snapshots/``).
 
     Returns a summary with the EMA policy under ``"ema_policy"`` (when finished).
     """
@@ -59,14 +50,15 @@ def train_policy(
     policy.proprio_normalizer.fit(torch.cat([ep.get(enc.proprio_key) for ep in episodes]))
     keys = [(cam, enc.in_key) for cam in enc.cameras] + [enc.proprio_key]
     buffer = make_sequence_buffer(
-        episodes, history=enc.history, horizon=policy.horizon, batch_size=cfg.batch_size, keys=keys, seed=cfg.seed,
+        episodes, history=enc.history, horizon=policy.horizon, batch_size=cfg.batch_size, keys=keys, seed=seed,
         device=device,
     )
     loss = DiffusionPolicyLoss(policy)
+    steps = cfg.resolve_steps(sum(ep.batch_size[0] for ep in episodes))
     fit_cfg = FitConfig(
-        steps=cfg.steps, lr=cfg.lr, weight_decay=cfg.weight_decay, warmup_steps=min(cfg.warmup_steps, cfg.steps // 10),
-        checkpoint_every=cfg.checkpoint_every, ema_decay=cfg.ema_decay, seed=cfg.seed, log_every=min(50, cfg.steps),
-        snapshot_at=tuple(int(s) for s in cfg.snapshot_at),
+        steps=steps, lr=cfg.lr, weight_decay=cfg.weight_decay, warmup_steps=min(cfg.warmup_steps, steps // 10),
+        checkpoint_every=cfg.checkpoint_every, ema_decay=cfg.ema_decay, seed=seed, log_every=min(50, steps),
+        snapshot_at=tuple(cfg.snapshots(steps)),
     )
 
     def snapshot(step: int, module) -> None:
@@ -75,7 +67,8 @@ def train_policy(
     result = fit(loss, buffer, fit_cfg, Path(out_dir) / "train", logger=logger, desc="policy",
                  prepare=(lambda b: features_as_float(b, enc.cameras)) if enc.in_key == "features" else None,
                  stop_after=stop_after, snapshot=snapshot, device=device)
-    summary = {"config": asdict(cfg), "fit": {k: v for k, v in result.items() if k != "ema"}}
+    summary = {"config": {**asdict(cfg), "seed": seed, "resolved_steps": steps},
+               "fit": {k: v for k, v in result.items() if k != "ema"}}
     if result["finished"] and result["ema"] is not None:
         summary["ema_policy"] = result["ema"].averaged.policy
     return summary
