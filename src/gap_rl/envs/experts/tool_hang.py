@@ -352,21 +352,13 @@ class ToolHangExpert(_RobosuiteWaypointExpert):
         return self._servo(self.eef_pos(), target, OPEN, hand_target=rot, max_speed=0.6)
 
     def _p_frame_close(self):
-        if self.phase_t >= 8:
-            return "frame_lift"
-        return self._hold_here(CLOSE)
+        return self._close_then("frame_lift")
 
     def _p_frame_lift(self):
-        if self.eef_pos()[2] > 0.97:
-            return "frame_turn" if self.grasping(self.rs.frame) else "frame_regrasp"
-        return self._servo(self.eef_pos(), np.r_[self.eef_pos()[:2], 1.0], CLOSE,
-                           hand_target=self._mem.setdefault("r", self.eef_rot()))
+        return self._lift_then(self.rs.frame, "frame_turn", missed="frame_regrasp")
 
     def _p_frame_regrasp(self):
-        # missed: open, go back up, try again
-        if self.phase_t >= 10:
-            return "frame_pregrasp"
-        return self._servo(self.eef_pos(), np.r_[self.eef_pos()[:2], 1.0], OPEN, hand_target=self.eef_rot())
+        return self._reopen_then("frame_pregrasp")
 
     def _p_frame_turn(self):
         def goal():
@@ -452,19 +444,33 @@ class ToolHangExpert(_RobosuiteWaypointExpert):
         return self._servo(self.eef_pos(), target, OPEN, hand_target=self._mem["rot"], max_speed=0.6)
 
     def _p_tool_close(self):
-        if self.phase_t >= 8:
-            return "tool_lift"
-        return self._hold_here(CLOSE)
+        return self._close_then("tool_lift")
 
     def _p_tool_lift(self):
+        return self._lift_then(self.rs.tool, "tool_turn", missed="tool_regrasp")
+
+    def _p_tool_regrasp(self):
+        return self._reopen_then("tool_pregrasp")
+
+    # ------------------------------------------------- steps both objects share
+    def _close_then(self, then: str):
+        """Close the fingers in place for 8 steps, then ``then``."""
+        if self.phase_t >= 8:
+            return then
+        return self._hold_here(CLOSE)
+
+    def _lift_then(self, obj, then: str, *, missed: str):
+        """Straight up to 1 m keeping the grasp's hand orientation; ``then`` if ``obj`` is
+        held up there, else ``missed``."""
         if self.eef_pos()[2] > 0.97:
-            return "tool_turn" if self.grasping(self.rs.tool) else "tool_regrasp"
+            return then if self.grasping(obj) else missed
         return self._servo(self.eef_pos(), np.r_[self.eef_pos()[:2], 1.0], CLOSE,
                            hand_target=self._mem.setdefault("r", self.eef_rot()))
 
-    def _p_tool_regrasp(self):
+    def _reopen_then(self, then: str):
+        """A missed grasp: open and go back up for 10 steps, then ``then`` (try again)."""
         if self.phase_t >= 10:
-            return "tool_pregrasp"
+            return then
         return self._servo(self.eef_pos(), np.r_[self.eef_pos()[:2], 1.0], OPEN, hand_target=self.eef_rot())
 
     def _p_tool_turn(self):
