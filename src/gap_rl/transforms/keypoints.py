@@ -64,8 +64,9 @@ class KeypointEncoder(Transform):
 
     Inside an env the adapters are frozen: they run in eval mode and without autograd, so a
     rollout never trains them (their ``requires_grad`` is left as the caller set it: the
-    policy may share these modules and keep training them). Keypoint adapters write ``[..., K, 2]``; the baselines' poolers (AFA, average
-    pooling) can be used the same way with a vector ``out_key`` such as ``"embedding"``.
+    policy may share these modules and keep training them). Keypoint adapters write
+    ``[..., K, 2]``; the baselines' poolers (AFA, average pooling) can be used the same way
+    with a vector ``out_key`` such as ``"embedding"``.
     The observation spec gains each output's shape, probed once from the input spec.
 
     Args:
