@@ -388,8 +388,14 @@ def test_ctrl_c_during_append_waits_for_complete_demo(tmp_path, monkeypatch):
         return real(self, *a, **k)
 
     monkeypatch.setattr(h5py.Group, "create_dataset", interrupting)
-    with pytest.raises(KeyboardInterrupt):
-        w.append(make_episode(5, 0))
+    # Python's own Ctrl-C handler, whatever this process inherited (a shell's background
+    # job starts with SIGINT ignored, and then the held-back interrupt is rightly dropped)
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            w.append(make_episode(5, 0))
+    finally:
+        signal.signal(signal.SIGINT, inherited)
     monkeypatch.setattr(h5py.Group, "create_dataset", real)
     w.close()
     (ep,) = read_demos(path, with_masks=True)
