@@ -51,11 +51,10 @@ def _key(kind: str, config: dict) -> str:
 
 
 def _backbone_cfg(cfg: dict) -> dict:
-    """The backbone settings; bf16 autocast joins them (and the keys built from them) only when set,
-    so full-precision artefacts keep the keys they always had."""
-    autocast = {"autocast": cfg["backbone_autocast"]} if cfg.get("backbone_autocast") else {}
-    return {"name": cfg["backbone"], "weights": cfg["weights"], "init_seed": cfg["init_seed"],
-            **cfg["backbone_kwargs"], **autocast}
+    from gap_rl.models.backbones.factory import backbone_settings
+
+    return backbone_settings(cfg["backbone"], cfg["weights"], cfg["init_seed"], cfg["backbone_kwargs"],
+                             cfg.get("backbone_autocast"))
 
 
 def validate_run(cfg: dict) -> None:
@@ -252,11 +251,11 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
 
     t1 = time.perf_counter()
     train_cfg = read_section(TrainConfig, cfg["train"], "train")
-    steps = train_cfg.resolve_steps(sum(ep.batch_size[0] for ep in episodes))
-    snapshot_at = train_cfg.snapshots(steps)
     summary = train_policy(episodes, policy, run_dir, train_cfg, seed=cfg["seed"],
                            logger=CSVLogger("train", log_dir=str(run_dir)), device=device)
     timings["train_s"] = time.perf_counter() - t1
+    steps = summary["config"]["resolved_steps"]
+    snapshot_at = train_cfg.snapshots(steps)
     trained = summary["ema_policy"]
     save_policy(run_dir / "policy", trained, policy_meta(
         cfg["method"], CAMERAS, channels, episodes, cfg["adapter"], cfg["policy"], backbone_meta(bb_cfg, reference),

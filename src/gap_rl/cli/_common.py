@@ -19,9 +19,10 @@ def add_backbone_args(p: argparse.ArgumentParser) -> None:
 
 
 def backbone_config(args) -> dict:
-    autocast = {"autocast": args.backbone_autocast} if args.backbone_autocast else {}
-    return {"name": args.backbone, "weights": args.weights, "init_seed": args.init_seed, **args.backbone_kwargs,
-            **autocast}
+    from gap_rl.models.backbones.factory import backbone_settings
+
+    return backbone_settings(args.backbone, args.weights, args.init_seed, args.backbone_kwargs,
+                             args.backbone_autocast)
 
 
 def device_arg(value: str) -> str:

@@ -33,6 +33,8 @@ from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.data.replay_buffers.storages import Storage
 from torchrl.data.replay_buffers.writers import ImmutableDatasetWriter
 
+from gap_rl.devices import HOST as HOST_NAME
+
 __all__ = [
     "EPISODE_KEY",
     "STEP_KEY",
@@ -52,7 +54,7 @@ ACTION_PAD_KEY = "action_is_pad"
 OBS_PAD_KEY = "obs_is_pad"
 
 _IMAGE_LIKE = ("pixels", "features", "masks")
-HOST = torch.device("cpu")  # where buffers are assembled and indices drawn, whatever the default device
+HOST = torch.device(HOST_NAME)  # where buffers are assembled and indices drawn, whatever the default device
 #: a dataset up to this size is stored on the training device: sampling gathers there, no per-step host copy
 DEVICE_STORAGE_MAX_BYTES = 4 * 2**30
 

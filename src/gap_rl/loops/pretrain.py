@@ -13,7 +13,7 @@ from gap_rl.config import AdapterConfig, ProxyConfig
 from gap_rl.data import make_frame_buffer
 from gap_rl.devices import module_device, on_host, resolve_device
 from gap_rl.keypoint_metrics import min_pairwise_distance, on_mask_fraction
-from gap_rl.loops.datasets import features_as_float
+from gap_rl.loops.datasets import CAMERAS, features_as_float
 from gap_rl.loops.fit import FitConfig, fit
 from gap_rl.models.adapters import KeypointAdapter
 from gap_rl.models.adapters.io import save_adapters
@@ -45,7 +45,7 @@ def pretrain_gap(
     adapter: AdapterConfig,
     *,
     backbone_meta: dict,
-    cameras: Sequence[str] = ("agentview", "wrist"),
+    cameras: Sequence[str] = CAMERAS,
     holdout_episodes: int = 1,
     checkpoint_every: int = 500,
     logger=None,

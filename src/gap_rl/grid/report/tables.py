@@ -182,10 +182,10 @@ def build_tables(results: list[dict], paper: dict | None = None, paper_tables: l
                 cell = cells.setdefault(n, Cell(values=[], seeds=[]))
                 cell.values.append(float(r["success_rate"]))
                 cell.seeds.append(r["config"].get("seed"))
-                episodes = ((r.get("metrics") or {}).get("evaluation") or {}).get("episode_success")
-                if episodes is not None:
-                    cell.outcomes.append([bool(e) for e in episodes])
-                    cell.episode_seeds.append(((r.get("metrics") or {}).get("evaluation") or {}).get("seeds"))
+                evaluation = (r.get("metrics") or {}).get("evaluation") or {}
+                if evaluation.get("episode_success") is not None:
+                    cell.outcomes.append([bool(e) for e in evaluation["episode_success"]])
+                    cell.episode_seeds.append(evaluation.get("seeds"))
             rep = sorted(rs, key=lambda r: str(r["config"].get("seed")))[0]["config"]
             for n, cell in cells.items():
                 cell.paper = _paper_value(rep, task, n, paper, paper_tables)

@@ -13,6 +13,14 @@ from gap_rl.devices import check_autocast, on_host
 from gap_rl.models.backbones import Backbone, build_backbone
 
 
+def backbone_settings(name: str, weights, init_seed: int = 0, kwargs: dict | None = None,
+                      autocast: str | None = None) -> dict:
+    """The settings dict :func:`backbone_from_config` reads. ``autocast`` joins it only when
+    set, so full-precision backbones keep the cache keys they always had."""
+    return {"name": name, "weights": weights, "init_seed": init_seed, **(kwargs or {}),
+            **({"autocast": autocast} if autocast else {})}
+
+
 def backbone_from_config(cfg: dict, device: torch.device | str | None = None) -> Backbone:
     """``{"name": ..., "weights": None | "pretrained" | path, "init_seed": 0, "autocast": None | "bf16",
     **kwargs}``, built on the host (the same random init on every device), then moved to ``device``.
