@@ -5,7 +5,7 @@ from torchrl.envs import CatFrames, Compose, InitTracker, TransformedEnv, Unsque
 
 from gap_rl.models.adapters import KeypointAdapter
 from gap_rl.models.backbones import build_backbone
-from gap_rl.models.unet1d import ConditionalUnet1D
+from gap_rl.models.unet1d import ConditionalUnet1D, TemporalConv1d
 from gap_rl.objectives.diffusion import DiffusionPolicyLoss
 from gap_rl.policy import DiffusionPolicy, MinMaxNormalizer, ObservationEncoder
 from gap_rl.policy.actor import DiffusionChunkActor, receding_horizon_actor
@@ -30,6 +30,25 @@ def test_unet_shapes_and_bad_horizon():
     assert out.shape == (3, 16, 7)
     with pytest.raises(ValueError, match="divisible by 4"):
         unet(torch.randn(3, 10, 7), torch.zeros(3), torch.randn(3, 20))
+
+
+@pytest.mark.parametrize("cin,cout,kernel,stride,padding", [(7, 16, 5, 1, 2), (16, 16, 3, 2, 1), (32, 7, 1, 1, 0)])
+def test_temporal_conv_matches_the_library_convolution_in_value_and_gradient(cin, cout, kernel, stride, padding):
+    torch.manual_seed(0)
+    ours = TemporalConv1d(cin, cout, kernel, stride=stride, padding=padding)
+    ref = torch.nn.Conv1d(cin, cout, kernel, stride=stride, padding=padding)
+    ref.load_state_dict(ours.state_dict())  # same parameters, same keys
+    x = torch.randn(5, cin, 16, requires_grad=True)
+    x_ref = x.detach().clone().requires_grad_(True)
+    out, out_ref = ours(x), ref(x_ref)
+    assert out.shape == out_ref.shape
+    torch.testing.assert_close(out, out_ref, rtol=1e-5, atol=1e-5)
+    weights = torch.randn_like(out)
+    (out * weights).sum().backward()
+    (out_ref * weights).sum().backward()
+    torch.testing.assert_close(x.grad, x_ref.grad, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(ours.weight.grad, ref.weight.grad, rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(ours.bias.grad, ref.bias.grad, rtol=1e-4, atol=1e-4)
 
 
 def test_unet_with_modulations_of_several_steps_matches_per_step_calls():

@@ -10,7 +10,32 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import nn
+
+
+class TemporalConv1d(nn.Conv1d):
+    """``nn.Conv1d`` (same parameters, same state-dict keys) computed as one matrix product
+    over unfolded windows on CPU.
+
+    The U-Net convolves sequences of 16 steps or fewer; for those, oneDNN's convolution
+    backward on CPU runs at about a third of the machine's matmul rate, and the im2col
+    matrix of a 16-step window is small. On other devices the library convolution is used.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.device.type != "cpu" or self.groups != 1 or self.dilation[0] != 1 or self.padding_mode != "zeros":
+            return super().forward(x)
+        (k,), (stride,), (pad,) = self.kernel_size, self.stride, self.padding
+        if pad:
+            x = F.pad(x, (pad, pad))
+        windows = x.unfold(2, k, stride)  # [B, C_in, T_out, k]
+        batch, cin, steps, _ = windows.shape
+        cols = windows.permute(0, 2, 1, 3).reshape(batch, steps, cin * k)
+        out = torch.matmul(cols, self.weight.reshape(self.out_channels, cin * k).t())
+        if self.bias is not None:
+            out = out + self.bias
+        return out.transpose(1, 2)
 
 
 class StepEmbedding(nn.Module):
@@ -31,7 +56,7 @@ class StepEmbedding(nn.Module):
 
 
 def _conv_norm_act(cin: int, cout: int, kernel: int, groups: int) -> nn.Sequential:
-    return nn.Sequential(nn.Conv1d(cin, cout, kernel, padding=kernel // 2), nn.GroupNorm(groups, cout), nn.Mish())
+    return nn.Sequential(TemporalConv1d(cin, cout, kernel, padding=kernel // 2), nn.GroupNorm(groups, cout), nn.Mish())
 
 
 class FiLMResidualBlock(nn.Module):
@@ -40,7 +65,7 @@ class FiLMResidualBlock(nn.Module):
         self.first = _conv_norm_act(cin, cout, kernel, groups)
         self.second = _conv_norm_act(cout, cout, kernel, groups)
         self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * cout))
-        self.skip = nn.Conv1d(cin, cout, 1) if cin != cout else nn.Identity()
+        self.skip = TemporalConv1d(cin, cout, 1) if cin != cout else nn.Identity()
 
     def modulation(self, cond: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """FiLM (scale, shift), each ``[B, cout, 1]``, from the conditioning ``[B, cond_dim]``."""
@@ -81,7 +106,7 @@ class ConditionalUnet1D(nn.Module):
             self.down.append(nn.ModuleList([
                 FiLMResidualBlock(cin, cout, film_dim, kernel_size, groups),
                 FiLMResidualBlock(cout, cout, film_dim, kernel_size, groups),
-                nn.Identity() if last else nn.Conv1d(cout, cout, 3, stride=2, padding=1),
+                nn.Identity() if last else TemporalConv1d(cout, cout, 3, stride=2, padding=1),
             ]))
         mid = down_dims[-1]
         self.mid = nn.ModuleList([
@@ -97,7 +122,7 @@ class ConditionalUnet1D(nn.Module):
             ]))
         self.head = nn.Sequential(
             _conv_norm_act(down_dims[0], down_dims[0], kernel_size, groups),
-            nn.Conv1d(down_dims[0], action_dim, 1),
+            TemporalConv1d(down_dims[0], action_dim, 1),
         )
 
     def _film_blocks(self) -> list[FiLMResidualBlock]:

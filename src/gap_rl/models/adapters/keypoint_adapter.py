@@ -52,7 +52,8 @@ class KeypointAdapter(nn.Module):
                 f"KeypointAdapter built for {self.in_channels} channels, got features of shape "
                 f"{tuple(features.shape)}"
             )
-        maps = self.conv(flat)
+        # channels-last: oneDNN's 3x3 convolution (forward and weight gradient) is ~10% faster on CPU
+        maps = self.conv(flat.contiguous(memory_format=torch.channels_last))
         return maps.reshape(*lead, *maps.shape[1:])
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
