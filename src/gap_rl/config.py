@@ -79,6 +79,10 @@ class TrainConfig:
     lr: float = 3e-4
     weight_decay: float = 1e-6
     warmup_steps: int = 100  # linear warm-up, at most a tenth of the steps
+    #: length of the cosine learning-rate decay (null: ``steps``, annealed to zero at the
+    #: end). Longer than ``steps``: the run is the first ``steps`` of that schedule, which
+    #: is what a snapshot of the training-steps curve (configs/grids/curve.yaml) measured
+    schedule_steps: int | None = None
     checkpoint_every: int = 500
     ema_decay: float = 0.999
     snapshot_at: list = field(default_factory=list)  # EMA snapshots evaluated for the steps curve
@@ -172,6 +176,11 @@ class RunConfig:
             raise ConfigError("run config 'train': give 'steps' or 'epochs'")
         if self.train.steps is not None and self.train.steps <= 0:
             raise ConfigError(f"run config 'train.steps': must be > 0, got {self.train.steps!r}")
+        if self.train.schedule_steps is not None and (
+                self.train.steps is None or not isinstance(self.train.schedule_steps, int)
+                or self.train.schedule_steps < self.train.steps):
+            raise ConfigError(f"run config 'train.schedule_steps': needs 'steps' and must be an integer >= it, "
+                              f"got {self.train.schedule_steps!r} (steps {self.train.steps!r})")
         if any(not isinstance(s, int) or s <= 0 for s in self.train.snapshot_at):
             raise ConfigError(f"run config 'train.snapshot_at': positive step counts, got {self.train.snapshot_at!r}")
         if not self.policy.down_dims or any(not isinstance(d, int) or d <= 0 for d in self.policy.down_dims):

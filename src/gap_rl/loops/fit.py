@@ -43,13 +43,21 @@ class FitConfig:
     # steps at which ``snapshot`` is called with the EMA (or, without EMA, the trained)
     # module: the checkpoints a training-steps curve evaluates
     snapshot_at: tuple[int, ...] = ()
+    # length of the cosine decay (None: ``steps``). Longer than ``steps``, the run is the
+    # first ``steps`` of a longer schedule, as a snapshot of a training-steps curve is
+    schedule_steps: int | None = None
+
+    def __post_init__(self):
+        if self.schedule_steps is not None and self.schedule_steps < self.steps:
+            raise ValueError(f"schedule_steps ({self.schedule_steps}) must be at least steps ({self.steps})")
 
 
 def _cosine_with_warmup(cfg: FitConfig) -> Callable[[int], float]:
     def factor(step: int) -> float:
         if step < cfg.warmup_steps:
             return (step + 1) / cfg.warmup_steps
-        progress = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
+        length = cfg.schedule_steps or cfg.steps
+        progress = (step - cfg.warmup_steps) / max(1, length - cfg.warmup_steps)
         return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
 
     return factor

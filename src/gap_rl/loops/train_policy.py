@@ -58,7 +58,7 @@ def train_policy(
     fit_cfg = FitConfig(
         steps=steps, lr=cfg.lr, weight_decay=cfg.weight_decay, warmup_steps=min(cfg.warmup_steps, steps // 10),
         checkpoint_every=cfg.checkpoint_every, ema_decay=cfg.ema_decay, seed=seed, log_every=min(50, steps),
-        snapshot_at=tuple(cfg.snapshots(steps)),
+        snapshot_at=tuple(cfg.snapshots(steps)), schedule_steps=cfg.schedule_steps,
     )
 
     def snapshot(step: int, module) -> None:
