@@ -24,6 +24,8 @@ ROOT = Path(__file__).resolve().parents[1]
     ({"policy": {"horizon": 10, "down_dims": [8, 16, 32]}}, "'policy.horizon': 10 must be divisible by 4"),
     ({"proxy": {"terms": ["centre"]}}, "'proxy.terms'"),
     ({"eval": 3}, "'eval': expected a mapping"),
+    ({"train": {"steps": 100, "schedule_steps": 50}}, "'train.schedule_steps': needs 'steps' and must be an integer >= it"),
+    ({"train": {"steps": None, "epochs": 3, "schedule_steps": 500}}, "'train.schedule_steps': needs 'steps'"),
 ])
 def test_bad_entries_are_refused_with_their_dotted_key(raw, message):
     with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace("[", r"\[")):

@@ -92,6 +92,22 @@ def test_killed_training_resumes_to_the_same_weights(tmp_path):
         assert torch.equal(a[k], b[k]), k
 
 
+def test_a_run_with_a_longer_schedule_is_the_start_of_that_schedule(tmp_path):
+    from gap_rl.loops.fit import FitConfig, _cosine_with_warmup
+
+    short = _cosine_with_warmup(FitConfig(steps=12, warmup_steps=2, schedule_steps=48))
+    long = _cosine_with_warmup(FitConfig(steps=48, warmup_steps=2))
+    annealed = _cosine_with_warmup(FitConfig(steps=12, warmup_steps=2))
+    assert [short(t) for t in range(12)] == [long(t) for t in range(12)]
+    assert short(11) > 0.9 and annealed(11) < 0.05
+    with pytest.raises(ValueError, match="schedule_steps"):
+        FitConfig(steps=12, schedule_steps=6)
+    episodes, _ = _features(synthetic_episodes(2, 20, size=32), tmp_path)
+    cfg = TrainConfig(steps=8, batch_size=8, warmup_steps=0, lr=1e-3, schedule_steps=80)
+    summary = train_policy(episodes, _tiny_policy(), tmp_path / "run", cfg)
+    assert summary["fit"]["last"]["lr"] > 0.9e-3  # still near the peak: the schedule runs on past step 8
+
+
 def test_evaluation_counts_success_once_over_seeded_episodes():
     backbone = backbone_from_config(TINY)
     policy = _tiny_policy()
