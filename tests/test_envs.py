@@ -86,3 +86,36 @@ def test_seed_reproducible():
     finally:
         env.close()
     assert torch.equal(a, b) and not torch.equal(a, c)
+
+
+@pytest.mark.slow
+def test_frames_survive_a_garbage_collection_after_the_model_rebuild():
+    """robosuite leaves the render context of the model it rebuilds for our XML processors
+    to the garbage collector; collected mid-episode, it used to turn every later frame into
+    garbage (evaluations at 0% success, demo files with noise frames)."""
+    import gc
+
+    env = make_env("can", image_size=64, seed=0)
+    try:
+        env.set_seed(5)
+        first = env.reset()["agentview", "pixels"].clone()
+        gc.collect()
+        again = torch.from_numpy(env.backend.observe().images["agentview"].copy())
+    finally:
+        env.close()
+    assert torch.equal(first, again)
+
+
+@pytest.mark.slow
+def test_two_robosuite_envs_in_one_process_render_their_own_scenes():
+    lift, can = make_env("lift", image_size=64, seed=0), make_env("can", image_size=64, seed=0)
+    try:
+        lift.set_seed(1)
+        alone = lift.reset()["agentview", "pixels"].clone()
+        can.set_seed(1)
+        can.reset()  # its GL context is the current one now
+        back = torch.from_numpy(lift.backend.observe().images["agentview"].copy())
+    finally:
+        lift.close()
+        can.close()
+    assert torch.equal(alone, back)

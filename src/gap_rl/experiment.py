@@ -93,8 +93,15 @@ def validate_run(cfg: dict) -> None:
         raise ValueError(f"run config 'adapter.pooler': must be one of {sorted(PRETRAINABLE_POOLERS)}")
 
 
+# Part of every demo artefact's key. 2: robosuite frames are rendered with the render
+# context fix of gap_rl.envs.robosuite_env (_free_render_context); files collected before it
+# can hold garbage frames from a garbage-collected context, so they are never reused.
+DEMO_FRAMES_VERSION = 2
+
+
 def _demo_artifact(task: str, num_demos: int, image_size: int, masks: bool, seed: int) -> Artifact:
-    config = {"task": task, "num_demos": num_demos, "image_size": image_size, "masks": masks, "seed": seed}
+    config = {"task": task, "num_demos": num_demos, "image_size": image_size, "masks": masks, "seed": seed,
+              "frames": DEMO_FRAMES_VERSION}
     return Artifact("demos", _key("demos", config), config)
 
 

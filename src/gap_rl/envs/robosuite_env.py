@@ -38,6 +38,36 @@ def _quality_processor(shadow_size: int):
     return process
 
 
+class _FreedGLResource:
+    """Stands in for a render context's freed MuJoCo/EGL contexts, so that robosuite's
+    ``MjRenderContext.__del__``, run later by the garbage collector, frees nothing twice."""
+
+    def free(self) -> None:
+        pass
+
+    def make_current(self) -> None:
+        raise RuntimeError("this robosuite render context was freed when its model was rebuilt")
+
+
+def _free_render_context(sim) -> None:
+    """Free ``sim``'s offscreen render context now, with its own GL context current.
+
+    robosuite leaves the context of a rebuilt model to the garbage collector, which may
+    run it in the middle of a later episode; its ``__del__`` then frees MuJoCo's GL
+    objects while the *new* context is current and releases the thread's context, and
+    every frame after that is garbage (seen as evaluations that failed every episode
+    while running faster than the bare simulator). Freed here, deterministically, that
+    cannot happen.
+    """
+    ctx = getattr(sim, "_render_context_offscreen", None)
+    if ctx is None or isinstance(ctx.gl_ctx, _FreedGLResource):
+        return
+    ctx.gl_ctx.make_current()
+    ctx.con.free()
+    ctx.gl_ctx.free()
+    ctx.con, ctx.gl_ctx = _FreedGLResource(), _FreedGLResource()
+
+
 def _table_color_processor(rgba):
     """XML processor: plain (untextured) table top of colour ``rgba``."""
     rgba_str = " ".join(f"{float(v):g}" for v in rgba)
@@ -111,6 +141,7 @@ class RobosuiteBackend(Backend):
         for p in processors:
             self.env.set_xml_processor(p)
         if processors:  # rebuild the model once so the processors apply
+            _free_render_context(self.env.sim)
             self.env.reset()
         self.env.hard_reset = hard_reset
         if seed is not None:
@@ -180,16 +211,26 @@ class RobosuiteBackend(Backend):
             success=bool(self.env._check_success()),
         )
 
+    def _render_here(self) -> None:
+        """Make this env's GL context current: robosuite renders into whichever context
+        is current, and another env in the process (a ``SerialEnv``) may have made its own."""
+        ctx = self.env.sim._render_context_offscreen
+        if ctx is not None:
+            ctx.gl_ctx.make_current()
+
     def reset(self) -> Frame:
+        self._render_here()
         obs = self.env.reset()
         if self._after_reset():
             obs = self.env._get_observations(force_update=True)
         return self._frame(obs)
 
     def observe(self) -> Frame:
+        self._render_here()
         return self._frame(self.env._get_observations(force_update=True))
 
     def step(self, action: np.ndarray) -> tuple[Frame, float]:
+        self._render_here()
         obs, reward, _, _ = self.env.step(np.asarray(action, dtype=np.float64))
         return self._frame(obs), float(reward)
 

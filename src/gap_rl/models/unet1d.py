@@ -24,7 +24,8 @@ class TemporalConv1d(nn.Conv1d):
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.device.type != "cpu" or self.groups != 1 or self.dilation[0] != 1 or self.padding_mode != "zeros":
+        if (x.device.type != "cpu" or self.groups != 1 or self.dilation[0] != 1 or self.padding_mode != "zeros"
+                or isinstance(self.padding, str)):
             return super().forward(x)
         (k,), (stride,), (pad,) = self.kernel_size, self.stride, self.padding
         if pad:
