@@ -275,10 +275,10 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     def evaluate_once(policy_dir: Path, eval_file: Path) -> dict:
         """Evaluate the policy saved in ``policy_dir`` unless ``eval_file`` holds its result.
 
-        The evaluation runs in a fresh process (``python -m gap_rl.evaluate``): in the
-        training process, after the demos' cached features were read or a policy was
-        trained, the same saved weights scored 0 on seeds where a fresh process scores
-        2 of 3 (docs/results/curve/README.md); the cause is not found yet.
+        The evaluation runs in a fresh process (``python -m gap_rl.evaluate``), so that no
+        state of the training process can reach it. (The 0% evaluations that led to this
+        were garbage frames from a garbage-collected robosuite render context, in fresh
+        processes too; fixed in gap_rl.envs.robosuite_env, see docs/results/default.)
         """
         if eval_file.is_file():
             return json.loads(eval_file.read_text())
