@@ -119,3 +119,20 @@ def test_two_robosuite_envs_in_one_process_render_their_own_scenes():
         lift.close()
         can.close()
     assert torch.equal(alone, back)
+
+
+@pytest.mark.slow
+def test_hard_resets_leave_no_render_context_to_the_garbage_collector():
+    import gc
+
+    env = make_env("lift", image_size=64, seed=0, hard_reset=True)
+    try:
+        env.set_seed(2)
+        env.reset()
+        env.set_seed(2)
+        first = env.reset()["agentview", "pixels"].clone()  # a rebuilt model
+        gc.collect()
+        again = torch.from_numpy(env.backend.observe().images["agentview"].copy())
+    finally:
+        env.close()
+    assert torch.equal(first, again)

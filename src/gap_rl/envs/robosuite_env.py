@@ -219,7 +219,10 @@ class RobosuiteBackend(Backend):
             ctx.gl_ctx.make_current()
 
     def reset(self) -> Frame:
-        self._render_here()
+        if self.env.hard_reset:  # robosuite rebuilds the model; the new context is made current
+            _free_render_context(self.env.sim)
+        else:
+            self._render_here()
         obs = self.env.reset()
         if self._after_reset():
             obs = self.env._get_observations(force_update=True)
