@@ -7,9 +7,9 @@ description: >
   the training-steps curve (configs/grids/curve.yaml, docs/results/curve/, 30 demos): both
   arms succeed from 2k steps on (7-8 of 20) and climb with training. A run here is the
   first 2,000 steps of the curve's 16,000-step cosine schedule (train.schedule_steps),
-  i.e. the curve's 2k point itself: the same 2,000 steps annealed to zero scored 0/30 for
-  both arms (docs/results/default/README.md). Wall time depends on the machine: see
-  docs/results/default/README.md.
+  i.e. the curve's 2k point itself. The curve was measured before the garbage-frame fix
+  of session 5 and is to be re-measured (docs/results/default/README.md). Wall time
+  depends on the machine: see docs/results/default/README.md.
 extends: [base]
 base:
   backbone: efficientnet_lite0
