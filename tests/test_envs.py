@@ -136,3 +136,19 @@ def test_hard_resets_leave_no_render_context_to_the_garbage_collector():
     finally:
         env.close()
     assert torch.equal(first, again)
+
+
+@pytest.mark.slow
+def test_closing_one_robosuite_env_leaves_the_others_frames_intact():
+    import gc
+
+    lift, can = make_env("lift", image_size=64, seed=0), make_env("can", image_size=64, seed=0)
+    try:
+        lift.set_seed(1)
+        alone = lift.reset()["agentview", "pixels"].clone()
+        can.close()
+        gc.collect()
+        back = torch.from_numpy(lift.backend.observe().images["agentview"].copy())
+    finally:
+        lift.close()
+    assert torch.equal(alone, back)

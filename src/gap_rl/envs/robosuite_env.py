@@ -52,12 +52,12 @@ class _FreedGLResource:
 def _free_render_context(sim) -> None:
     """Free ``sim``'s offscreen render context now, with its own GL context current.
 
-    robosuite leaves the context of a rebuilt model to the garbage collector, which may
-    run it in the middle of a later episode; its ``__del__`` then frees MuJoCo's GL
-    objects while the *new* context is current and releases the thread's context, and
-    every frame after that is garbage (seen as evaluations that failed every episode
-    while running faster than the bare simulator). Freed here, deterministically, that
-    cannot happen.
+    robosuite leaves the context of a destroyed sim (a rebuilt model, a closed env) to the
+    garbage collector, which may run it in the middle of a later episode; its ``__del__``
+    then frees MuJoCo's GL objects while another context is current and releases the
+    thread's context, and every frame after that is garbage (seen as evaluations that
+    failed every episode while running faster than the bare simulator). Freed here,
+    deterministically, that cannot happen.
     """
     ctx = getattr(sim, "_render_context_offscreen", None)
     if ctx is None or isinstance(ctx.gl_ctx, _FreedGLResource):
@@ -66,6 +66,28 @@ def _free_render_context(sim) -> None:
     ctx.con.free()
     ctx.gl_ctx.free()
     ctx.con, ctx.gl_ctx = _FreedGLResource(), _FreedGLResource()
+
+
+def _free_contexts_when_replacing_sims(env) -> None:
+    """Make ``env`` free a sim's render context (:func:`_free_render_context`) whenever it
+    lets go of that sim: when a hard reset builds the new model's sim (robosuite's default
+    ``renderer="mjviewer"`` skips ``_destroy_sim`` there and just replaces ``env.sim``) and
+    when ``close()`` destroys it."""
+    initialize, destroy = env._initialize_sim, env._destroy_sim
+
+    def free_current_sim():
+        if getattr(env, "sim", None) is not None:
+            _free_render_context(env.sim)
+
+    def initialize_sim(*args, **kwargs):
+        free_current_sim()
+        return initialize(*args, **kwargs)
+
+    def destroy_sim():
+        free_current_sim()
+        destroy()
+
+    env._initialize_sim, env._destroy_sim = initialize_sim, destroy_sim
 
 
 def _table_color_processor(rgba):
@@ -133,6 +155,7 @@ class RobosuiteBackend(Backend):
         kwargs.update(dict(spec.sim_kwargs))
         kwargs.update(suite_kwargs)
         self.env = robosuite.make(spec.sim_id, **kwargs)
+        _free_contexts_when_replacing_sims(self.env)
         processors = []
         if render_speedups:
             processors.append(_quality_processor(shadow_size))
@@ -141,7 +164,6 @@ class RobosuiteBackend(Backend):
         for p in processors:
             self.env.set_xml_processor(p)
         if processors:  # rebuild the model once so the processors apply
-            _free_render_context(self.env.sim)
             self.env.reset()
         self.env.hard_reset = hard_reset
         if seed is not None:
@@ -219,10 +241,7 @@ class RobosuiteBackend(Backend):
             ctx.gl_ctx.make_current()
 
     def reset(self) -> Frame:
-        if self.env.hard_reset:  # robosuite rebuilds the model; the new context is made current
-            _free_render_context(self.env.sim)
-        else:
-            self._render_here()
+        self._render_here()  # a hard reset then replaces it with the new model's, made current
         obs = self.env.reset()
         if self._after_reset():
             obs = self.env._get_observations(force_update=True)
