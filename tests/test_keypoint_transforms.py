@@ -100,7 +100,11 @@ def test_pipeline_on_a_real_task_passes_check_env_specs():
     assert rollout["next", "keypoints"].abs().max() <= 1  # spatial-softmax coordinates in [-1, 1]
     with torch.no_grad():  # the same keypoints the policy's adapters give on the same features
         again = adapters["wrist"](rollout["next", "wrist", "features"])
-    assert torch.allclose(again, rollout["next", "wrist", "keypoints"])
+    # The rollout ran the adapter one frame at a time, this call runs all four at once: the
+    # convolutions may then pick other kernels (CPU-dependent) and round differently, which
+    # moved coordinates near 0 by more than allclose's default atol of 1e-8 on the CI machine.
+    # A wrong camera's adapter or stale features move them by ~0.1.
+    assert torch.allclose(again, rollout["next", "wrist", "keypoints"], atol=1e-5)
 
 
 def test_policy_encoder_refuses_mixed_pooler_kinds():
