@@ -6,7 +6,7 @@ description: >
   EMA policy is kept at 2k, 4k and 6k steps and evaluated on the same 20 episodes
   (seeds 100000+) as the final one. A snapshot is a checkpoint of the long run, not a run
   trained to that budget; the 2k snapshot is the default grid's seed-0 policy. 8k steps is
-  four times the default grid's budget; a 16k-step curve costs about 2.5 h on 2 cores.
+  four times the default grid's budget; a 16k-step curve costs about 3 h on 2 cores.
 extends: [default]
 base:
   train: {steps: 8000, snapshot_at: [2000, 4000, 6000], checkpoint_every: 1000}

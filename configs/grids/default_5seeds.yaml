@@ -1,8 +1,9 @@
 name: default  # same results folder as the default grid: its three seeds' runs are reused
 description: >
-  The default grid with two more training seeds (3 and 4), for a GAP - SS interval within
-  +-0.15: with 3 seeds x 30 episodes the paired bootstrap gave +-0.17 on a 2-core CPU
-  machine (docs/results/default/README.md). Each added seed costs one GAP/SS pair, about
+  The default grid with two more training seeds (3 and 4), aiming at a GAP - SS interval
+  within +-0.15. Measured on a 2-core CPU machine (docs/results/default/README.md): the
+  paired bootstrap gave +-0.17 with 3 seeds x 30 episodes and +-0.20 with 4 (seed 3's gap
+  was the largest), so at that spread +-0.15 takes about 8 seeds. Each added seed costs one GAP/SS pair, about
   23 minutes there, so this grid does not fit the default grid's 90 minutes on such a
   machine; running it after `make grid` adds only the two new pairs.
 extends: [default]
