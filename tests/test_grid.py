@@ -440,7 +440,7 @@ def test_ray_launcher_local_instance(tmp_path):
 # ---------------------------------------------------------------- the shipped grids
 
 
-SHIPPED = {"default": 6, "default_5seeds": 10, "curve": 2, "smoke": 2, "paper": 288, "square_100": 9, "loss_ablation": 21, "proxy_ablation": 72,
+SHIPPED = {"default": 6, "default_8seeds": 16, "curve": 2, "smoke": 2, "paper": 288, "square_100": 9, "loss_ablation": 21, "proxy_ablation": 72,
            "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
@@ -451,11 +451,11 @@ def test_shipped_grids_expand(name, count):
     assert len({r.id for r in grid.runs}) == count
 
 
-def test_default_5seeds_reuses_the_default_grids_runs():
-    default, more = load_grid("default"), load_grid("default_5seeds")
+def test_default_8seeds_reuses_the_default_grids_runs():
+    default, more = load_grid("default"), load_grid("default_8seeds")
     assert more.name == default.name  # the same results folder
     assert {r.id for r in default.runs} < {r.id for r in more.runs}
-    assert sorted({r.config["seed"] for r in more.runs}) == [0, 1, 2, 3, 4]
+    assert sorted({r.config["seed"] for r in more.runs}) == list(range(8))
 
 
 def test_paper_grid_is_table_one():
