@@ -7,7 +7,8 @@
 Stages: backbone frames/s encoded; GAP pretraining steps/s and policy training
 steps/s, each with the feature cache (adapter on stored features) and without it
 (backbone run on every batch); in evaluation, the policy's ms per env step (backbone
-in the env on every frame, or in the actor when it replans) against a bare env step.
+in the env on every frame, or in the actor when it replans; and with only the frames the
+actor reads rendered, as ``gap_rl.evaluate`` runs by default) against a bare env step.
 Training stages use synthetic frames (no simulator); evaluation uses a real task.
 Backbones are randomly initialised here (speed does not depend on the weights).
 """
@@ -268,7 +269,10 @@ def bench_eval(args) -> dict:
                           action_dim=env.action_spec.shape[-1], adapter_cfg={"num_keypoints": 16, "hidden_channels": 64},
                           policy_cfg={"down_dims": (64, 128, 256)}).eval()
     n = args.eval_steps
-    labels = ("encode_every_step", "encode_at_replan")
+    # label -> (backbone in the env on every frame, render only the frames the actor reads)
+    arms = {"encode_every_step": (True, False), "encode_at_replan": (False, False),
+            "render_replan_frames": (False, True)}
+    labels = tuple(arms)
     per_step = {label: {"total": [], "simulator": []} for label in (*labels, "bare")}
 
     def timed_rollout(label, run_env, actor):
@@ -282,11 +286,12 @@ def bench_eval(args) -> dict:
 
     for _ in range(args.eval_repeats):
         timed_rollout("bare", env, None)  # random actions
-        for label in labels:
-            every_step = label == "encode_every_step"
-            timed_rollout(label, policy_env(env, policy, backbone, encode_every_step=every_step),
-                          policy_actor(policy, backbone, num_inference_steps=10, execute=8, seed=0,
-                                       encode_every_step=every_step))
+        for label, (every_step, replan_frames_only) in arms.items():
+            actor = policy_actor(policy, backbone, num_inference_steps=10, execute=8, seed=0,
+                                 encode_every_step=every_step)
+            env.render_frames = actor.frames_read if replan_frames_only else None
+            timed_rollout(label, policy_env(env, policy, backbone, encode_every_step=every_step), actor)
+        env.render_frames = None
     env.close()
     med = {label: {k: median(v) for k, v in d.items()} for label, d in per_step.items()}
     bare = med["bare"]["total"]
@@ -300,10 +305,14 @@ def bench_eval(args) -> dict:
         policy_s = total - sim - bookkeeping
         out[label] = {"ms_per_step": 1e3 * total, "simulator_ms_per_step": 1e3 * sim,
                       "policy_ms_per_step": 1e3 * policy_s, "policy_overhead": policy_s / bare}
-        print(f"  backbone {label.replace('_', ' ')[7:]:>10}: policy {1e3 * policy_s:4.1f} ms/step "
+        print(f"  {label.replace('_', ' '):>20}: {1e3 * total:5.1f} ms/step, policy {1e3 * policy_s:4.1f} ms/step "
               f"(adds {policy_s / bare:+.0%} to a bare env step; its own rollout spent {1e3 * sim:4.1f} ms/step "
               "in the simulator)")
-    out["policy_overhead"] = out["encode_at_replan"]["policy_overhead"]  # what `gap_rl.evaluate` runs
+    out["policy_overhead"] = out["encode_at_replan"]["policy_overhead"]
+    # what `gap_rl.evaluate` runs by default, against rendering every frame
+    out["render_replan_frames_speedup"] = med["encode_at_replan"]["total"] / med["render_replan_frames"]["total"]
+    print(f"  rendering only the replan windows' frames: {out['render_replan_frames_speedup']:.2f}x "
+          "the steps/s of rendering every frame")
     return out
 
 

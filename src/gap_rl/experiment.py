@@ -290,6 +290,8 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
                "--device", str(device), "--out", str(eval_file)]
         if ev["parallel_envs"]:
             cmd.append("--parallel-envs")
+        if not ev["render_only_read_frames"]:
+            cmd.append("--render-every-frame")
         if ev["max_episode_steps"] is not None:
             cmd += ["--max-episode-steps", str(ev["max_episode_steps"])]
         done = subprocess.run(cmd, capture_output=True, text=True)

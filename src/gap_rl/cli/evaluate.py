@@ -42,6 +42,9 @@ def main(argv=None) -> int:
                    help="episodes run side by side in a TorchRL SerialEnv (default 1: one env, episode after episode)")
     p.add_argument("--parallel-envs", action="store_true",
                    help="with --num-envs > 1: one worker process per env (TorchRL ParallelEnv)")
+    p.add_argument("--render-every-frame", action="store_true",
+                   help="render the cameras at every step (default: only the frames the policy reads when it "
+                        "replans, the same episodes; videos always render every frame)")
     add_device_arg(p)
     p.add_argument("--out", help="write the result JSON here")
     p.add_argument("--videos", help="folder for episode videos (MP4)")
@@ -85,7 +88,8 @@ def main(argv=None) -> int:
                                     max_episode_steps=args.max_episode_steps, seed=args.seed)
     result = evaluate_policy(env_factory, policy, backbone, EvalConfig(
         episodes=args.episodes, seed=args.seed, max_episode_steps=args.max_episode_steps,
-        num_inference_steps=args.inference_steps, num_envs=args.num_envs, parallel_envs=args.parallel_envs),
+        num_inference_steps=args.inference_steps, num_envs=args.num_envs, parallel_envs=args.parallel_envs,
+        render_only_read_frames=not args.render_every_frame),
         execute=args.execute, device=args.device, on_rollout=on_rollout)
     result["policy"] = str(args.policy)
     result["backbone_provenance"] = meta["backbone"].get("provenance")

@@ -52,7 +52,9 @@ class Backend:
         """Re-render the current state without stepping."""
         raise NotImplementedError
 
-    def step(self, action: np.ndarray) -> tuple[Frame, float]:  # pragma: no cover
+    def step(self, action: np.ndarray, render: bool = True) -> tuple[Frame, float]:  # pragma: no cover
+        """One control step. ``render=False`` may skip rendering the cameras (their images
+        and segmentations are then all zeros); a backend that cannot skip renders anyway."""
         raise NotImplementedError
 
     def entity_ids(self, camera: str) -> list[np.ndarray]:  # pragma: no cover
@@ -88,6 +90,11 @@ class SimTaskEnv(EnvBase):
     ``terminated`` is raised at the first successful step when
     ``terminate_on_success`` (the default; robomimic / ManiSkill "success once"
     evaluation), ``truncated`` when ``max_episode_steps`` is reached.
+
+    ``render_frames`` (None: every frame) is a predicate on the step count since the
+    reset: step ``t``'s cameras are rendered only when ``render_frames(t)`` is True (the
+    reset frame always is). The frames it skips are all-zero images, for rollouts whose
+    actor never reads them (:class:`gap_rl.policy.actor.ReplanFrames`).
     """
 
     batch_locked = True
@@ -113,6 +120,7 @@ class SimTaskEnv(EnvBase):
         self.check_frames = bool(check_frames)
         self.camera_names = tuple(backend.camera_names)
         self._elapsed = 0
+        self.render_frames = None
         sim_actions = backend.action_dim()
         if sim_actions is not None and sim_actions != self.task.action_dim:
             raise ValueError(
@@ -218,8 +226,9 @@ class SimTaskEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict["action"].detach().to("cpu", torch.float32).numpy()
         action = np.clip(action, -1.0, 1.0)
-        frame, reward = self.backend.step(action)
         self._elapsed += 1
+        render = self.render_frames is None or bool(self.render_frames(self._elapsed))
+        frame, reward = self.backend.step(action, render=render)
         td = self._frame_to_td(frame)
         terminated = bool(frame.success) and self.terminate_on_success
         truncated = self._elapsed >= self.max_episode_steps and not terminated

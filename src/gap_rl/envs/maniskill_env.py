@@ -243,7 +243,8 @@ class ManiSkillBackend(Backend):
     def observe(self) -> Frame:
         return self._frame(self.env.get_obs(), self._success_now())
 
-    def step(self, action: np.ndarray) -> tuple[Frame, float]:
+    def step(self, action: np.ndarray, render: bool = True) -> tuple[Frame, float]:
+        """``render`` is ignored: ManiSkill renders its sensors in every step it takes."""
         raw = torch.as_tensor(self.to_sim_action(action), dtype=torch.float32)[None]
         obs, reward, _, _, info = self.env.step(raw)
         return self._frame(obs, info["success"]), float(torch.as_tensor(reward).reshape(-1)[0])

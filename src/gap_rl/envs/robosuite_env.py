@@ -110,6 +110,26 @@ def _table_color_processor(rgba):
     return process
 
 
+class _RenderGate:
+    """A robosuite camera sensor that renders only while its backend renders
+    (``RobosuiteBackend.step(..., render=False)`` turns that off for one step) and
+    otherwise returns zeros shaped like its output. The sensor's timing (robosuite samples a
+    camera once per control step) is untouched, so the frames it does render are the ones
+    an always-rendering env would give."""
+
+    def __init__(self, sensor, backend: "RobosuiteBackend"):
+        self.sensor, self.backend = sensor, backend
+        self.__modality__ = sensor.__modality__  # robosuite's sensor decorator marks this
+        self._blank = None
+
+    def __call__(self, obs_cache):
+        if self.backend.rendering or self._blank is None:
+            out = self.sensor(obs_cache)
+            self._blank = np.zeros_like(out)
+            return out
+        return self._blank
+
+
 class RobosuiteBackend(Backend):
     def __init__(
         self,
@@ -169,6 +189,8 @@ class RobosuiteBackend(Backend):
         if seed is not None:
             self.seed(seed)
         self._obs = None
+        self.rendering = True  # False only inside step(..., render=False)
+        self._gate_cameras()
         self._instance_names = list(self.env.model.instances_to_ids)
 
     # ----------------------------------------------------------------- names
@@ -233,6 +255,13 @@ class RobosuiteBackend(Backend):
             success=bool(self.env._check_success()),
         )
 
+    def _gate_cameras(self) -> None:
+        """Put a :class:`_RenderGate` around each camera sensor that lacks one (a hard
+        reset builds new sensors)."""
+        for name, observable in self.env._observables.items():
+            if observable.modality == "image" and not isinstance(observable._sensor, _RenderGate):
+                self.env.modify_observable(name, "sensor", _RenderGate(observable._sensor, self))
+
     def _render_here(self) -> None:
         """Make this env's GL context current: robosuite renders into whichever context
         is current, and another env in the process (a ``SerialEnv``) may have made its own."""
@@ -243,6 +272,7 @@ class RobosuiteBackend(Backend):
     def reset(self) -> Frame:
         self._render_here()  # a hard reset then replaces it with the new model's, made current
         obs = self.env.reset()
+        self._gate_cameras()
         if self._after_reset():
             obs = self.env._get_observations(force_update=True)
         return self._frame(obs)
@@ -251,9 +281,13 @@ class RobosuiteBackend(Backend):
         self._render_here()
         return self._frame(self.env._get_observations(force_update=True))
 
-    def step(self, action: np.ndarray) -> tuple[Frame, float]:
+    def step(self, action: np.ndarray, render: bool = True) -> tuple[Frame, float]:
         self._render_here()
-        obs, reward, _, _ = self.env.step(np.asarray(action, dtype=np.float64))
+        self.rendering = render
+        try:
+            obs, reward, _, _ = self.env.step(np.asarray(action, dtype=np.float64))
+        finally:
+            self.rendering = True
         return self._frame(obs), float(reward)
 
     def close(self) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import time
 
 import torch
@@ -11,9 +12,10 @@ from tqdm.auto import tqdm
 
 from gap_rl.config import EvalConfig, PolicyConfig
 from gap_rl.devices import device_record, resolve_device
+from gap_rl.envs.base import SimTaskEnv
 from gap_rl.models.backbones import Backbone
 from gap_rl.policy import DiffusionPolicy
-from gap_rl.policy.actor import DiffusionChunkActor, RecedingHorizonActor, receding_horizon_actor
+from gap_rl.policy.actor import DiffusionChunkActor, RecedingHorizonActor, ReplanFrames, receding_horizon_actor
 from gap_rl.transforms import KeypointEncoder, VFMEncoder
 from gap_rl.transforms.keypoints import KEYPOINTS, cat_cameras
 from gap_rl.transforms.history import frame_history
@@ -58,21 +60,34 @@ def policy_actor(policy: DiffusionPolicy, backbone: Backbone | None, *, num_infe
     return receding_horizon_actor(chunk_actor, execute=execute)
 
 
-def _episode_env(env_or_factory, cfg: EvalConfig) -> tuple[EnvBase, bool]:
-    """The base env the episodes run in, and whether this module built it (and closes it)."""
+def _rendering_only(frames: ReplanFrames | None, env: EnvBase) -> EnvBase:
+    """``env`` set to render only ``frames`` (when it is a :class:`SimTaskEnv`)."""
+    if isinstance(env, SimTaskEnv):
+        env.render_frames = frames
+    return env
+
+
+def _built_rendering_only(factory, frames: ReplanFrames | None) -> EnvBase:
+    return _rendering_only(frames, factory())
+
+
+def _episode_env(env_or_factory, cfg: EvalConfig, frames: ReplanFrames | None) -> tuple[EnvBase, bool]:
+    """The base env the episodes run in, rendering only ``frames`` (None: all), and whether
+    this module built it (and closes it)."""
     if isinstance(env_or_factory, EnvBase):
         if cfg.num_envs != 1:
             raise ValueError(f"num_envs={cfg.num_envs} needs a function building one env "
                              f"(e.g. functools.partial(make_env, task, ...)), got the env {env_or_factory!r}")
-        return env_or_factory, False
+        return _rendering_only(frames, env_or_factory), False
     if not callable(env_or_factory):
         raise TypeError(f"evaluate_policy: expected an env or a function building one, got {env_or_factory!r}")
     if cfg.num_envs < 1:
         raise ValueError(f"num_envs must be >= 1, got {cfg.num_envs}")
+    factory = functools.partial(_built_rendering_only, env_or_factory, frames)  # picklable for ParallelEnv
     if cfg.num_envs == 1:
-        return env_or_factory(), True
+        return factory(), True
     batched = ParallelEnv if cfg.parallel_envs else SerialEnv
-    return batched(min(cfg.num_envs, cfg.episodes), env_or_factory), True
+    return batched(min(cfg.num_envs, cfg.episodes), factory), True
 
 
 def _max_steps(base_env, cfg: EvalConfig) -> int:
@@ -156,18 +171,23 @@ def evaluate_policy(env_or_factory, policy: DiffusionPolicy, backbone: Backbone 
     An episode counts as a success when the task's success flag is raised at any step
     (success-once, as robomimic and ManiSkill's own baselines evaluate).
     ``on_rollout(i, rollout, success)`` sees each episode (e.g. to write a video);
-    given one, the rollouts keep their camera images.
+    given one, the rollouts keep their camera images, and every frame is rendered.
+    Otherwise, with ``cfg.render_only_read_frames``, a simulator env renders only the
+    frames the actor replans from (:class:`~gap_rl.policy.actor.ReplanFrames`); an env
+    passed in gets its own setting back afterwards.
     """
     device = resolve_device(device)
-    base_env, owned = _episode_env(env_or_factory, cfg)
+    policy.to(device).eval()
+    if backbone is not None:
+        backbone.to(device)
+    actor = policy_actor(policy, backbone, num_inference_steps=cfg.num_inference_steps, execute=execute,
+                         seed=cfg.seed, encode_every_step=cfg.encode_every_step)
+    frames = actor.frames_read if cfg.render_only_read_frames and on_rollout is None else None
+    restore = getattr(env_or_factory, "render_frames", None)
+    base_env, owned = _episode_env(env_or_factory, cfg, frames)
     try:
-        policy.to(device).eval()
-        if backbone is not None:
-            backbone.to(device)
         env = policy_env(base_env, policy, backbone, keep_pixels=on_rollout is not None,
                          encode_every_step=cfg.encode_every_step)
-        actor = policy_actor(policy, backbone, num_inference_steps=cfg.num_inference_steps, execute=execute,
-                             seed=cfg.seed, encode_every_step=cfg.encode_every_step)
         max_steps = _max_steps(base_env, cfg)
         num_envs = base_env.batch_size.numel()
         episodes = (_batched_episodes if base_env.batch_dims else _serial_episodes)(env, actor, cfg, max_steps)
@@ -186,9 +206,12 @@ def evaluate_policy(env_or_factory, policy: DiffusionPolicy, backbone: Backbone 
     finally:
         if owned:
             base_env.close()
+        else:
+            _rendering_only(restore, base_env)
     return {
         "success_rate": sum(outcomes) / len(outcomes), "successes": sum(outcomes), "episodes": len(outcomes),
         "episode_success": outcomes, "episode_lengths": lengths, "seeds": [cfg.seed + i for i in range(cfg.episodes)],
         "env_steps_per_second": sum(lengths) / elapsed if elapsed > 0 else None,
-        "num_envs": num_envs, **device_record(device, getattr(backbone, "autocast", None)),
+        "num_envs": num_envs, "render_only_read_frames": frames is not None,
+        **device_record(device, getattr(backbone, "autocast", None)),
     }

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
@@ -127,6 +128,32 @@ class DiffusionChunkActor(TensorDictModuleBase):
         return tensordict
 
 
+@dataclass(frozen=True)
+class ReplanFrames:
+    """Which frames of an episode a receding-horizon actor reads: ``frames(t)`` is True for
+    the frame after step ``t`` (``t = 0``: the reset frame) when an observation window the
+    actor replans from contains it.
+
+    The actor replans at frames ``0, every, 2 * every, ...`` (TorchRL's
+    ``MultiStepActorWrapper`` with ``replan_interval=every``, restarted by ``InitTracker``
+    at each reset) from the last ``history`` frames; before frame 0 the history repeats the
+    reset frame. An env given this schedule (``SimTaskEnv.render_frames``) renders only
+    these frames, the same actions for a fraction ``history / every`` of the rendering.
+    """
+
+    every: int
+    history: int
+
+    def __post_init__(self):
+        if self.every < 1 or self.history < 1:
+            raise ValueError(f"ReplanFrames: every and history must be >= 1, got every={self.every}, "
+                             f"history={self.history}")
+
+    def __call__(self, t: int) -> bool:
+        phase = t % self.every
+        return phase == 0 or phase > self.every - self.history
+
+
 class RecedingHorizonActor(MultiStepActorWrapper):
     """TorchRL's ``MultiStepActorWrapper`` that also serves envs without batch dims and
     tells the chunk actor which env each replanned row is.
@@ -154,6 +181,11 @@ class RecedingHorizonActor(MultiStepActorWrapper):
     def reset_noise(self, seeds: Sequence[int]) -> None:
         """See :meth:`DiffusionChunkActor.reset_noise`."""
         self.actor.reset_noise(seeds)
+
+    @property
+    def frames_read(self) -> ReplanFrames:
+        """The frames this actor's replans read (see :class:`ReplanFrames`)."""
+        return ReplanFrames(every=self.replan_interval, history=self.actor.policy.encoder.history)
 
 
 def receding_horizon_actor(actor: DiffusionChunkActor, execute: int = 8) -> RecedingHorizonActor:
