@@ -28,7 +28,6 @@ class CountingBackend(Backend):
         self.camera_names = CAMS
         self.size = size
         self.t, self.renders = 0, []
-        self.rng = np.random.default_rng(0)
 
     def _frame(self, rendered: bool) -> Frame:
         pattern = np.random.default_rng(self.t).integers(1, 256, (2, self.size, self.size, 3), dtype=np.uint8)
@@ -71,7 +70,7 @@ def _rollout(base_env, policy, backbone, steps, execute, frames, windows=None):
             lambda mod, args: windows.append(torch.stack([args[0][cam, "pixels"] for cam in CAMS]).flatten(-3)
                                              .flatten(0, -2)))
     with torch.no_grad():
-        return actor, env.rollout(steps, actor, break_when_any_done=False)
+        return env.rollout(steps, actor, break_when_any_done=False)
 
 
 @pytest.mark.parametrize("execute, history", [(8, 2), (3, 1), (2, 3), (5, 2)])
@@ -82,9 +81,9 @@ def test_the_actor_only_reads_rendered_frames_and_acts_as_with_every_frame(execu
     env = SimTaskEnv(backend, image_size=32, masks=False, max_episode_steps=100, check_frames=False)
     frames = policy_actor(policy, backbone, execute=execute).frames_read
     assert frames == ReplanFrames(every=execute, history=history)
-    _, every = _rollout(env, policy, backbone, steps, execute, None)
+    every = _rollout(env, policy, backbone, steps, execute, None)
     assert backend.renders == [True] * steps
-    _, lazy = _rollout(env, policy, backbone, steps, execute, frames, windows)
+    lazy = _rollout(env, policy, backbone, steps, execute, frames, windows)
     assert backend.renders == [frames(t) for t in range(1, steps + 1)]
     assert sum(backend.renders) < steps or history >= execute
     assert len(windows) == -(-steps // execute)  # one window per replan
@@ -147,7 +146,7 @@ def test_robosuite_renders_only_replan_frames_with_the_same_episode():
         for lazy in (False, True):
             renders.clear()
             frames = ReplanFrames(every=8, history=2) if lazy else None
-            _, out[lazy] = _rollout(env, policy, backbone, 17, 8, frames)
+            out[lazy] = _rollout(env, policy, backbone, 17, 8, frames)
             out[lazy, "renders"] = len(renders)
     finally:
         env.close()

@@ -125,7 +125,8 @@ class _RenderGate:
     def __call__(self, obs_cache):
         if self.backend.rendering or self._blank is None:
             out = self.sensor(obs_cache)
-            self._blank = np.zeros_like(out)
+            if self._blank is None:  # a camera's output shape is fixed (a hard reset builds new gates)
+                self._blank = np.zeros_like(out)
             return out
         return self._blank
 
