@@ -134,12 +134,17 @@ def bench_gap(args) -> dict:
     return out
 
 
+def _policy(args, channels: int, action_dim: int):
+    """The timed policy: a spatial-softmax adapter (--policy-hidden) and U-Net (--down-dims)."""
+    return build_policy("ss", cameras=CAMS, channels=channels, proprio_dim=9, action_dim=action_dim,
+                        adapter_cfg={"num_keypoints": 16, "hidden_channels": args.policy_hidden},
+                        policy_cfg={"down_dims": tuple(args.down_dims)})
+
+
 def bench_policy(args) -> dict:
     backbone, episodes, cached = _training_data(args)
     out = {}
-    policy = build_policy("ss", cameras=CAMS, channels=backbone.out_channels, proprio_dim=9, action_dim=7,
-                          adapter_cfg={"num_keypoints": 16, "hidden_channels": 64},
-                          policy_cfg={"down_dims": (64, 128, 256)})
+    policy = _policy(args, backbone.out_channels, action_dim=7)
     policy.action_normalizer.fit(torch.cat([e["action"] for e in episodes]))
     policy.proprio_normalizer.fit(torch.cat([e["observation"] for e in episodes]))
     loss = DiffusionPolicyLoss(policy)
@@ -150,7 +155,8 @@ def bench_policy(args) -> dict:
                                   seed=0)
         rate = timed(_optimisation_step(rb, loss, optim, prep), n=args.train_steps)
         out[label] = rate
-        print(f"policy training (U-Net 64/128/256, batch {args.policy_batch}, {label:>8}): {rate:6.1f} steps/s")
+        print(f"policy training (U-Net {'/'.join(map(str, args.down_dims))}, adapter {args.policy_hidden}, "
+              f"batch {args.policy_batch}, {label:>8}): {rate:6.2f} steps/s")
     return out
 
 
@@ -183,9 +189,7 @@ def bench_policy_flops(args) -> dict:
                             "observation": torch.randn(args.length, 9, generator=g),
                             "action": torch.rand(args.length, 7, generator=g) * 2 - 1}, batch_size=[args.length])
                 for _ in range(args.episodes)]
-    policy = build_policy("ss", cameras=CAMS, channels=c, proprio_dim=9, action_dim=7,
-                          adapter_cfg={"num_keypoints": 16, "hidden_channels": 64},
-                          policy_cfg={"down_dims": (64, 128, 256)})
+    policy = _policy(args, c, action_dim=7)
     policy.action_normalizer.fit(torch.cat([e["action"] for e in episodes]))
     policy.proprio_normalizer.fit(torch.cat([e["observation"] for e in episodes]))
     loss = DiffusionPolicyLoss(policy)
@@ -218,7 +222,7 @@ def bench_policy_flops(args) -> dict:
            "steps_per_second": 1 / step, "flops_per_s_fwd_bwd": flops / (med["forward"] + med["backward"]),
            "flops_per_s_step": flops / step, "input_share": med["input"] / step,
            "outside_fwd_bwd_share": (med["input"] + med["optimiser"]) / step}
-    print(f"policy step (features {c}x{h}x{w}, adapter h64, U-Net 64/128/256, batch {args.policy_batch}, "
+    print(f"policy step (features {c}x{h}x{w}, adapter h{args.policy_hidden}, U-Net {'/'.join(map(str, args.down_dims))}, batch {args.policy_batch}, "
           f"{torch.get_num_threads()} thread(s)): {flops / 1e9:.2f} GFLOP/step, {1 / step:.2f} steps/s")
     print("  median s/step: " + ", ".join(f"{k} {1e3 * v:.1f} ms ({v / step:.0%})" for k, v in med.items()))
     print(f"  achieved {out['flops_per_s_fwd_bwd'] / 1e9:.1f} GFLOP/s in forward+backward, "
@@ -265,9 +269,7 @@ def bench_eval(args) -> dict:
     backbone = backbone_from_config(CPU_BACKBONE)
     env = make_env(args.task, image_size=args.image_size)
     clock = _SimulatorClock(env)
-    policy = build_policy("ss", cameras=CAMS, channels=backbone.out_channels, proprio_dim=9,
-                          action_dim=env.action_spec.shape[-1], adapter_cfg={"num_keypoints": 16, "hidden_channels": 64},
-                          policy_cfg={"down_dims": (64, 128, 256)}).eval()
+    policy = _policy(args, backbone.out_channels, action_dim=env.action_spec.shape[-1]).eval()
     n = args.eval_steps
     # label -> (backbone in the env on every frame, render only the frames the actor reads)
     arms = {"encode_every_step": (True, False), "encode_at_replan": (False, False),
@@ -328,7 +330,10 @@ def main(argv=None) -> int:
     p.add_argument("--backbone-batches", type=int, default=3)
     p.add_argument("--train-steps", type=int, default=40)
     p.add_argument("--policy-batch", type=int, default=64)
-    p.add_argument("--hidden", type=int, nargs="+", default=[64, 256], help="adapter widths to time")
+    p.add_argument("--hidden", type=int, nargs="+", default=[64, 256], help="adapter widths to time (GAP)")
+    p.add_argument("--policy-hidden", type=int, default=64, help="the policy's adapter width")
+    p.add_argument("--down-dims", type=int, nargs="+", default=[64, 128, 256],
+                   help="the policy U-Net's widths (default grid; the paper's: 256 512 1024)")
     p.add_argument("--feature-shape", type=int, nargs=3, default=[112, 11, 11], metavar=("C", "H", "W"),
                    help="policy_flops: cached feature map (default: Lite0 stride 16 at 168 px, the default grid)")
     p.add_argument("--episodes", type=int, default=4)

@@ -478,6 +478,17 @@ def test_paper_grid_is_table_one():
     assert len(terms) == 7
 
 
+def test_gpu_cell_is_a_table_one_cell_with_the_lite0_backbone():
+    (cell,) = load_grid("gpu_cell").runs
+    (paper,) = [r for r in load_grid("paper").runs if (r.config["task"], r.config["method"], r.config["num_demos"],
+                                                       r.config["seed"]) == ("can", "gap", 15, 0)]
+    changed = {k for k in paper.config.keys() | cell.config.keys() if paper.config.get(k) != cell.config.get(k)}
+    assert changed == {"backbone", "backbone_kwargs", "data", "eval"}
+    assert cell.config["backbone"] == "efficientnet_lite0" and cell.config["weights"] == "pretrained"
+    assert cell.config["data"] == {**paper.config["data"], "total_demos": 15}  # only the demos the cell uses
+    assert cell.config["eval"]["num_envs"] > 1
+
+
 def test_paper_grid_validates_and_dry_runs_with_real_api(tmp_path):
     ok, why = real_api_available()
     if not ok:

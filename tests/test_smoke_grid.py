@@ -8,6 +8,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+
+from stage_timings import stage_timings  # noqa: E402
 
 
 def run_grid(tmp_path):
@@ -36,6 +39,18 @@ def test_smoke_grid_runs_reports_and_skips_on_rerun(tmp_path):
     assert "RANDOM" not in report
     assert "## Success with 95% intervals" in report and "## Success against training steps" in report
     assert (tmp_path / "results" / "smoke" / "report" / "plots" / "curve_can.png").is_file()
+    (tmp_path / "results" / "smoke.log").write_text(first.stdout + first.stderr)  # as gpu_check.sh keeps it
+    timings = stage_timings(tmp_path / "results", tmp_path / "shared")
+    assert sorted(timings["runs"]) == sorted(json.loads(p.read_text())["run_id"] for p in results)
+    for row in timings["runs"].values():
+        assert row["device"] == "cpu" and row["weights"] == "pretrained" and row["train_steps"] == 5
+        assert row["train_steps_per_second"] > 0 and row["eval_env_steps_per_second"] > 0 and row["episodes"] == 2
+    kinds = sorted(a["kind"] for a in timings["artifacts"].values())
+    assert kinds == ["demos", "demos", "gap_adapter"]
+    for a in timings["artifacts"].values():  # each build time read off the grid's own log
+        assert a["build_s"] > 0
+        assert a["kind"] != "demos" or (a["demos"] == 2 and a["env_steps_per_second"] > 0)
+        assert a["kind"] != "gap_adapter" or a["pretrain_steps"] == 5
     second = run_grid(tmp_path)
     assert second.returncode == 0
     assert "0 run(s) finished, 2 skipped" in second.stdout + second.stderr
