@@ -6,10 +6,11 @@
 #   python bench/device_bundle.py       # here: .devbundle/carry/ (packages, pruned robosuite, GL loaders)
 #   run(command="bash bench/device_run.sh", carry=[".devbundle/carry"], timeout_s=600)
 #
-# It unpacks the GL loaders (into /) and the packages (into $SITE), checks the imports, runs
-# gpu_check.sh with the Table I cell limited to what is left of BUDGET_S seconds (default
-# 540, under the tool's 600 s per command), and puts the log, stage_timings.json and the
-# results' small files (JSON, logs; no demos, caches or weights) into $OUT.
+# It unpacks the GL loaders (into /) and the packages (into $SITE), checks the imports, warms
+# the numba cache as the set-up does, runs gpu_check.sh with the Table I cell limited to
+# what is left of BUDGET_S seconds (default 540, under the tool's 600 s per command), and
+# puts the log, stage_timings.json and the results' small files (JSON, logs; no demos,
+# caches or weights) into $OUT.
 # Rehearse it on a CPU machine with a Python 3.12 venv holding the device's PyTorch:
 #   PYTHON=/path/to/py312/bin/python UNPACK_GL=0 bash bench/device_run.sh --device cpu --cell <small grid>
 # Arguments go to gpu_check.sh.
@@ -61,6 +62,9 @@ for name in mods:
 if missing:
     sys.exit("device_run: cannot import\n  " + "\n  ".join(missing))
 EOF
+
+# a cold numba cache makes robosuite render garbage in the process that compiles (Makefile: setup)
+"$PYTHON" scripts/warm_numba_cache.py
 
 rc=0
 bash bench/gpu_check.sh --results "$RESULTS" --deadline $((T0 + BUDGET_S)) "$@" || rc=$?

@@ -122,11 +122,12 @@ step "device" check_device
 CELL_RC=0
 CELL_PID=""
 if [[ -n "$CELL" ]]; then  # in the background, beside steps 1-3: the cell needs most of the time
+  LEFT=1
   if [[ "$DEADLINE" != 0 ]]; then
     LEFT=$((DEADLINE - $(date +%s) - 40))
     if [[ "$CELL_TIMEOUT" == 0 ]] || (( LEFT < CELL_TIMEOUT )); then CELL_TIMEOUT=$LEFT; fi
   fi
-  if (( CELL_TIMEOUT < 0 )); then
+  if (( LEFT < 1 )); then  # (a timeout of 0 would mean no limit)
     echo "== table I cell: skipped, the deadline has passed"
     CELL_RC=124
   else
