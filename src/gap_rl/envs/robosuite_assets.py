@@ -33,7 +33,8 @@ def used_asset_files(tasks: Iterable[str], *, image_size: int = 32) -> set[str]:
     """Files (paths relative to robosuite's package folder) that the models of ``tasks``
     (robosuite tasks of :data:`gap_rl.envs.TASKS`) load, after a reset.
 
-    Each task is built with masks and rendered once, as collection and evaluation do.
+    Each task is built with masks, as collection builds it, and reset once (which renders
+    its cameras).
     """
     from . import TASKS, make_env
 
