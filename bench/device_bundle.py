@@ -107,10 +107,9 @@ def build(out: Path, tasks: tuple[str, ...]) -> dict:
     _pip("download", "-q", "--no-deps", *_platform_args(), "-d", str(cache), *(f"{n}=={v}" for n, v in pins.items()))
     with tempfile.TemporaryDirectory(prefix="devbundle-") as tmp:
         site = Path(tmp) / "site"
-        wheels = [str(p) for p in sorted(cache.glob("*.whl"))]
         _pip("install", "-q", "--no-deps", "--no-compile", "--target", str(site), *_platform_args(),
              "--find-links", str(cache), "--no-index", *(f"{n}=={v}" for n, v in pins.items()))
-        print(f"device_bundle: installed {len(wheels)} wheels, {_tree_bytes(site) / 1e6:.0f} MB; "
+        print(f"device_bundle: installed {len(pins)} wheels, {_tree_bytes(site) / 1e6:.0f} MB; "
               f"reading the assets of {', '.join(tasks)}")
         keep = used_asset_files(tasks)
         pruned = prune_robosuite_tree(site / "robosuite", keep)
@@ -141,7 +140,8 @@ def check(out: Path) -> int:
         print(f"device_bundle: no bundle under {carry}; build it with `python bench/device_bundle.py`", file=sys.stderr)
         return 1
     manifest = json.loads((carry / "manifest.json").read_text())
-    stale = {n: (v, md.version(n)) for n, v in manifest["packages"].items() if md.version(n) != v}
+    installed = {n: _version(n) for n in manifest["packages"]}
+    stale = {n: (v, installed[n]) for n, v in manifest["packages"].items() if installed[n] != v}
     bundle, tree = _tree_bytes(carry), _working_tree_bytes()
     total = bundle + tree
     print(f"bundle {bundle / 2**20:.1f} MiB ({carry}), working tree {tree / 2**20:.1f} MiB: "

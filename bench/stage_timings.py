@@ -56,12 +56,10 @@ def run_row(result: dict, grid: str) -> dict:
 
 
 def demo_row(path: Path, seconds: float | None) -> dict:
-    import h5py
+    from gap_rl.data.hdf5_reader import dataset_info
 
-    with h5py.File(path, "r") as f:
-        data = f["data"]
-        steps = int(data.attrs.get("total", 0))
-        demos = sum(1 for k in data if k.startswith("demo_"))
+    info = dataset_info(path)  # complete demos only
+    steps, demos = info["total"], len(info["demos"])
     return {"kind": "demos", "demos": demos, "env_steps": steps, "build_s": seconds,
             "env_steps_per_second": steps / seconds if seconds else None}
 
