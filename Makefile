@@ -36,10 +36,11 @@ test-fast: setup
 	$(PY) -m pytest -q -m "not slow"
 
 # The main job: the experiment grid (default: configs/grids/default.yaml), then its report.
-# Two worker processes with one thread each use a 2-core machine best.
+# Two worker processes use a 2-core machine best; the launcher gives each its share of the
+# cores (one thread each there; OMP_NUM_THREADS overrides).
 WORKERS ?= 2
 grid: setup
-	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} $(PY) bench/run.py --grid $(GRID) --workers $(WORKERS)
+	$(PY) bench/run.py --grid $(GRID) --workers $(WORKERS)
 
 clean-setup:
 	rm -rf $(STAMPS)

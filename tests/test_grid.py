@@ -17,9 +17,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+import torch
 import yaml
 
 from gap_rl.atomic import atomic_write_json
+from gap_rl.grid import launchers
 from gap_rl.grid.api import ExperimentAPI, real_api, real_api_available
 from gap_rl.grid.launchers import InlineLauncher, ProcessLauncher, make_launcher
 from gap_rl.grid.runner import execute_plan, format_plan, make_plan, run_status
@@ -390,6 +392,34 @@ def test_process_pool_launcher_matches_inline(tmp_path):
     assert pooled["ran_ok"] == inline["ran_ok"] == 8
     assert metrics_of(tmp_path / "a" / "fake_smoke") == metrics_of(tmp_path / "b" / "fake_smoke")
     assert sorted(builds(tmp_path / "b")) == sorted(builds(tmp_path / "a"))
+
+
+def _worker_threads(launcher):
+    handles = [launcher.submit(torch.get_num_threads), launcher.submit(os.getenv, "OMP_NUM_THREADS")]
+    got = dict(launcher.wait(handles))
+    while len(got) < 2:
+        got.update(launcher.wait([h for h in handles if h not in got]))
+    launcher.close()
+    return got[handles[0]], got[handles[1]]
+
+
+def test_process_launcher_splits_the_cores_between_its_workers(monkeypatch):
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.setattr(launchers, "available_cores", lambda: 6)
+    launcher = ProcessLauncher(2)
+    assert launcher.threads == 3
+    # inside the worker: torch's pool and the environment its evaluation subprocesses inherit
+    assert _worker_threads(launcher) == (3, "3")
+    monkeypatch.setattr(launchers, "available_cores", lambda: 2)
+    assert launchers.threads_per_worker(4) == 1
+
+
+def test_process_launcher_takes_omp_num_threads_when_set(monkeypatch):
+    monkeypatch.setenv("OMP_NUM_THREADS", "2")
+    assert _worker_threads(ProcessLauncher(3)) == (2, "2")
+    monkeypatch.setenv("OMP_NUM_THREADS", "two")
+    with pytest.raises(ValueError, match="OMP_NUM_THREADS='two'"):
+        ProcessLauncher(2)
 
 
 def test_make_launcher_choices():

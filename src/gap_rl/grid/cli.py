@@ -97,9 +97,11 @@ def run_main(argv: list[str] | None = None) -> int:
     try:
         launcher = make_launcher(args.launcher, workers=args.workers, address=args.address,
                                  num_cpus=args.ray_num_cpus, num_gpus=args.ray_num_gpus)
-    except RayUnavailable as e:
+    except (RayUnavailable, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if getattr(launcher, "threads", None):
+        print(f"{launcher.capacity} worker process(es), {launcher.threads} thread(s) each")
     summary = execute_plan(plan, api, launcher, results_dir, shared_dir, progress=not args.no_progress)
     print(
         f"grid {grid.name}: {summary['ran_ok']} run(s) finished, {summary['skipped']} skipped (already done), "

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import multiprocessing as mp
+import os
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor
 from concurrent.futures import wait as futures_wait
 
@@ -43,14 +44,53 @@ class InlineLauncher:
         self._done.clear()
 
 
+def available_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def threads_per_worker(workers: int) -> int:
+    """The launcher's share of the cores for each worker, unless ``OMP_NUM_THREADS`` says.
+
+    Without a cap every worker's PyTorch (and each evaluation subprocess it starts) takes
+    all the cores: two default-grid workers on a 2-core machine then run four busy threads
+    and trained at 0.65-1.2 steps/s each, against 1.9-2.2 steps/s with one thread each.
+    """
+    env = os.environ.get("OMP_NUM_THREADS")
+    if env:
+        try:
+            n = int(env)
+        except ValueError:
+            raise ValueError(f"OMP_NUM_THREADS={env!r}: expected a positive integer") from None
+        if n < 1:
+            raise ValueError(f"OMP_NUM_THREADS={env!r}: expected a positive integer")
+        return n
+    return max(1, available_cores() // workers)
+
+
+def _limit_threads(n: int) -> None:
+    """Worker initializer: caps the worker's PyTorch, and through the environment the
+    evaluation subprocesses it starts, at ``n`` threads."""
+    os.environ["OMP_NUM_THREADS"] = os.environ["MKL_NUM_THREADS"] = str(n)
+    import torch  # noqa: PLC0415 - the tasks import it anyway; the launcher module need not
+
+    torch.set_num_threads(n)
+
+
 class ProcessLauncher:
-    """``--workers N`` fresh (spawned) processes; each task is one call in one of them."""
+    """``--workers N`` fresh (spawned) processes; each task is one call in one of them.
+
+    Each worker gets :func:`threads_per_worker` threads (``self.threads``)."""
 
     def __init__(self, workers: int):
         if workers < 1:
             raise ValueError("workers must be >= 1")
         self.capacity = workers
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+        self.threads = threads_per_worker(workers)
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                         initializer=_limit_threads, initargs=(self.threads,))
         self._args = {}
 
     def submit(self, fn, *args):
