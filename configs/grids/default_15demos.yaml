@@ -4,8 +4,9 @@ description: >
   15 demos, the paper's lowest Table I column (Can: GAP 0.62 vs VC-1 + SS 0.49). Everything
   else is the default grid's: ImageNet EfficientNet-Lite0, pretrained and frozen; 2,000 of
   16,000 cosine-scheduled steps; 30 evaluation episodes per run. The 15-demo runs read the
-  first 15 of the same 30 recorded Can demos, so they add no collection and reuse the
-  feature cache; each GAP/SS pair costs about 25 minutes with 2 workers on a 2-core CPU.
+  first 15 of the same 30 recorded Can demos, so they add no collection, only a feature
+  cache of those 15 demos (about 3 min); each GAP/SS pair costs about 25 minutes with 2
+  workers on a 2-core CPU.
 extends: [default]
 axes:
   task: [can]
