@@ -470,7 +470,7 @@ def test_ray_launcher_local_instance(tmp_path):
 # ---------------------------------------------------------------- the shipped grids
 
 
-SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 24, "curve": 2, "smoke": 2, "paper": 288, "square_100": 9, "loss_ablation": 21, "proxy_ablation": 72,
+SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "curve": 2, "smoke": 2, "paper": 288, "square_100": 9, "loss_ablation": 21, "proxy_ablation": 72,
            "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
@@ -495,7 +495,7 @@ def test_default_15demos_differs_from_the_8_seeds_only_in_num_demos():
     by_key = {(r.config["method"], r.config["seed"]): r.config for r in eight.runs}
     fifteen = [r.config for r in both.runs if r.config["num_demos"] == 15]
     assert sorted({(c["method"], c["seed"]) for c in fifteen}) == sorted(
-        (m, s) for m in ("gap", "ss") for s in range(4))
+        (m, s) for m in ("gap", "ss") for s in range(5))
     for c in fifteen:
         # same demo file, proxy, adapter and evaluation episodes: only the demo count moves
         assert {**c, "num_demos": 30} == by_key[(c["method"], c["seed"])]

@@ -16,5 +16,5 @@ axes:
 include:
   - num_demos: 15
     axes:
-      seed: [0, 1, 2, 3]  # seeds before methods: GAP/SS pairs first
+      seed: [0, 1, 2, 3, 4]  # seeds before methods: GAP/SS pairs first
       method: [gap, ss]
