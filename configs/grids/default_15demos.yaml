@@ -5,8 +5,9 @@ description: >
   else is the default grid's: ImageNet EfficientNet-Lite0, pretrained and frozen; 2,000 of
   16,000 cosine-scheduled steps; 30 evaluation episodes per run. The 15-demo runs read the
   first 15 of the same 30 recorded Can demos, so they add no collection, only a feature
-  cache of those 15 demos (about 3 min); each GAP/SS pair costs about 25 minutes with 2
-  workers on a 2-core CPU.
+  cache of those 15 demos (about 3 min); each GAP/SS pair took about 22 minutes with 2
+  workers on a 2-core CPU. Measured there (docs/results/default/README.md): GAP 70/150,
+  SS 67/150, GAP - SS = +0.020 [-0.133, +0.160] at 15 demos.
 extends: [default]
 axes:
   task: [can]
