@@ -59,15 +59,15 @@ def threads_per_worker(workers: int) -> int:
     and trained at 0.65-1.2 steps/s each, against 1.9-2.2 steps/s with one thread each.
     """
     env = os.environ.get("OMP_NUM_THREADS")
-    if env:
-        try:
-            n = int(env)
-        except ValueError:
-            raise ValueError(f"OMP_NUM_THREADS={env!r}: expected a positive integer") from None
-        if n < 1:
-            raise ValueError(f"OMP_NUM_THREADS={env!r}: expected a positive integer")
-        return n
-    return max(1, available_cores() // workers)
+    if not env:
+        return max(1, available_cores() // workers)
+    try:
+        n = int(env)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f"OMP_NUM_THREADS={env!r}: expected a positive integer")
+    return n
 
 
 def _limit_threads(n: int) -> None:
