@@ -51,9 +51,9 @@ class CountingBackend(Backend):
         return 3
 
 
-def _tiny_policy(history=2):
+def _tiny_policy(history=2, action_dim=7):
     torch.manual_seed(0)
-    return build_policy("ss", cameras=CAMS, channels=64, proprio_dim=9, action_dim=7,
+    return build_policy("ss", cameras=CAMS, channels=64, proprio_dim=9, action_dim=action_dim,
                         adapter_cfg={"num_keypoints": 4, "hidden_channels": 8},
                         policy_cfg={"down_dims": (16, 32), "step_embed_dim": 16, "history": history}).eval()
 
@@ -131,16 +131,34 @@ def test_evaluation_renders_only_replan_frames_and_restores_the_env(monkeypatch,
         assert set(seen) == {None}
 
 
-def test_robosuite_renders_only_replan_frames_with_the_same_episode():
-    """The real simulator: the skipped frames cost no render call, and the episode (actions,
-    states, the frames that are rendered) is the one of rendering every frame."""
-    backbone, policy = backbone_from_config(TINY), _tiny_policy()
-    env = make_env("lift", image_size=32, max_episode_steps=40, seed=0)
-    env.reset()  # the first reset may render twice (it turns reflections off, then renders again)
-    renders = []
+def _count_robosuite_renders(env, calls):
+    """robosuite renders each camera with its own ``sim.render`` call."""
     sim = env.backend.env.sim
     original = sim.render
-    sim.render = lambda *a, **k: (renders.append(1), original(*a, **k))[1]
+    sim.render = lambda *a, **k: (calls.append(1), original(*a, **k))[1]
+    return len(CAMS)
+
+
+def _count_maniskill_captures(env, calls):
+    """ManiSkill captures all its cameras in one ``capture_sensor_data`` call."""
+    base = env.backend.env
+    original = base.capture_sensor_data
+    base.capture_sensor_data = lambda: (calls.append(1), original())[1]
+    return 1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task, count_renders", [("lift", _count_robosuite_renders),
+                                                 ("stack_cube", _count_maniskill_captures)])
+def test_simulator_renders_only_replan_frames_with_the_same_episode(task, count_renders):
+    """The real simulators: the skipped frames cost no render call, and the episode
+    (actions, states, the frames that are rendered) is the one of rendering every frame."""
+    backbone = backbone_from_config(TINY)
+    policy = _tiny_policy(action_dim=TASKS[task].action_dim)
+    env = make_env(task, image_size=32, max_episode_steps=40, seed=0)
+    env.reset()  # robosuite's first reset may render twice (it turns reflections off, then renders again)
+    renders = []
+    per_frame = count_renders(env, renders)
     try:
         out = {}
         for lazy in (False, True):
@@ -158,5 +176,5 @@ def test_robosuite_renders_only_replan_frames_with_the_same_episode():
         lazy_frames, every_frames = lazy["next", cam, "pixels"][:, -1], every["next", cam, "pixels"][:, -1]
         assert torch.equal(lazy_frames[read], every_frames[read])
         assert not lazy_frames[~read].any() and every_frames[~read].flatten(1).amax(-1).min() > 0
-    # 2 cameras: reset + 17 steps against reset + the 4 read frames (7, 8, 15, 16)
-    assert (out[False, "renders"], out[True, "renders"]) == (2 * 18, 2 * 5)
+    # reset + 17 steps against reset + the 4 read frames (7, 8, 15, 16)
+    assert (out[False, "renders"], out[True, "renders"]) == (per_frame * 18, per_frame * 5)

@@ -112,7 +112,7 @@ class EvalConfig:
     #: composition) rather than in the actor when it replans; both give the same actions
     encode_every_step: bool = False
     #: render only the frames the actor reads when it replans (2 of every 8 by default;
-    #: robosuite envs, others render every frame); the same episodes for less rendering.
+    #: robosuite and ManiSkill envs); the same episodes for less rendering.
     #: Off while the rollouts are kept (videos), which need every frame
     render_only_read_frames: bool = True
 

@@ -166,6 +166,7 @@ class ManiSkillBackend(Backend):
         self.action_low = np.asarray(space.low, dtype=np.float64)
         self.action_high = np.asarray(space.high, dtype=np.float64)
         self._pending_seed = seed
+        self._blank = None  # zero images (and masks) shaped like the last rendered frame
 
     # ------------------------------------------------------------- actions
     def to_sim_action(self, action: np.ndarray) -> np.ndarray:
@@ -216,14 +217,21 @@ class ManiSkillBackend(Backend):
         self._pending_seed = snapshot
 
     def _frame(self, obs: dict, success) -> Frame:
-        sensors = obs["sensor_data"]
-        images = {c: sensors[s]["rgb"][0].cpu().numpy() for c, s in zip(self.camera_names, self._sim_cams)}
-        seg = None
-        if self._masks:
-            seg = {
-                c: sensors[s]["segmentation"][0, ..., 0].cpu().numpy().astype(np.int64)
-                for c, s in zip(self.camera_names, self._sim_cams)
-            }
+        if "sensor_data" in obs:
+            sensors = obs["sensor_data"]
+            images = {c: sensors[s]["rgb"][0].cpu().numpy() for c, s in zip(self.camera_names, self._sim_cams)}
+            seg = None
+            if self._masks:
+                seg = {
+                    c: sensors[s]["segmentation"][0, ..., 0].cpu().numpy().astype(np.int64)
+                    for c, s in zip(self.camera_names, self._sim_cams)
+                }
+            self._blank = (
+                {c: np.zeros_like(im) for c, im in images.items()},
+                None if seg is None else {c: np.zeros_like(m) for c, m in seg.items()},
+            )
+        else:  # a step taken with the cameras off (see ``step``)
+            images, seg = self._blank
         tcp = obs["extra"]["tcp_pose"][0].cpu().numpy().astype(np.float64)  # p (3), q wxyz (4)
         quat_xyzw = np.concatenate([tcp[4:7], tcp[3:4]])
         fingers = obs["agent"]["qpos"][0, -2:].cpu().numpy()
@@ -244,9 +252,22 @@ class ManiSkillBackend(Backend):
         return self._frame(self.env.get_obs(), self._success_now())
 
     def step(self, action: np.ndarray, render: bool = True) -> tuple[Frame, float]:
-        """``render`` is ignored: ManiSkill renders its sensors in every step it takes."""
+        """``render=False`` takes the step with the cameras off; its frame's images (and
+        masks) are zeros shaped like the last rendered ones. Physics, success and the
+        sparse reward do not depend on rendering, so the frames rendered later are those
+        an always-rendering env would give."""
         raw = torch.as_tensor(self.to_sim_action(action), dtype=torch.float32)[None]
-        obs, reward, _, _, info = self.env.step(raw)
+        if render:
+            obs, reward, _, _, info = self.env.step(raw)
+        else:
+            # ManiSkill (pinned 3.0.1) builds the step's observation from ``_obs_mode``: in
+            # "state_dict" it skips the sensor capture and returns only the agent and extra
+            # entries, which is all a frame without images needs.
+            visual_mode, self.env._obs_mode = self.env._obs_mode, "state_dict"
+            try:
+                obs, reward, _, _, info = self.env.step(raw)
+            finally:
+                self.env._obs_mode = visual_mode
         return self._frame(obs, info["success"]), float(torch.as_tensor(reward).reshape(-1)[0])
 
     def close(self) -> None:
