@@ -470,8 +470,9 @@ def test_ray_launcher_local_instance(tmp_path):
 # ---------------------------------------------------------------- the shipped grids
 
 
-SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "curve": 2, "smoke": 2, "paper": 288, "square_100": 9, "loss_ablation": 21, "proxy_ablation": 72,
-           "pretrain_ablation": 15, "backbone_ablation": 78}
+SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 5, "curve": 2, "smoke": 2,
+           "stack_cube": 6, "stack_cube_curve": 2, "paper": 288, "square_100": 9, "loss_ablation": 21,
+           "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
 @pytest.mark.parametrize("name, count", sorted(SHIPPED.items()))
@@ -499,6 +500,19 @@ def test_default_15demos_differs_from_the_8_seeds_only_in_num_demos():
     for c in fifteen:
         # same demo file, proxy, adapter and evaluation episodes: only the demo count moves
         assert {**c, "num_demos": 30} == by_key[(c["method"], c["seed"])]
+
+
+@pytest.mark.parametrize("grid, reference, moved", [
+    ("default_afa", "default_15demos", {"method": "ss"}),  # AFA beside SS: same seeds, demos, episodes
+    ("stack_cube", "default", {"task": "can"}),
+    ("stack_cube_curve", "curve", {"task": "can"}),
+])
+def test_grid_differs_from_its_reference_only_in(grid, reference, moved):
+    """Each run is a reference run with only ``moved`` changed (set back here to find it)."""
+    ref = {run_id(r.config): r.config for r in load_grid(reference).runs}
+    for r in load_grid(grid).runs:
+        assert all(r.config[k] != v for k, v in moved.items())
+        assert ref[run_id({**r.config, **moved})] == {**r.config, **moved}
 
 
 def test_paper_grid_is_table_one():
