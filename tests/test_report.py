@@ -193,6 +193,32 @@ def _with_episodes(root: Path, method: str, seed: int, successes, episode_seeds)
     atomic_write_json(path, record)
 
 
+def test_comparisons_put_each_method_against_ss_then_gap_against_the_others():
+    from gap_rl.grid.report.tables import comparisons
+
+    assert comparisons({"gap", "ss", "afa", "e2e"}) == [
+        ("e2e", "ss"), ("afa", "ss"), ("gap", "ss"), ("gap", "e2e"), ("gap", "afa")]
+    assert comparisons({"gap", "afa"}) == [("gap", "afa")]  # no ss: GAP's own contrasts only
+    assert comparisons({"ss", "afa"}) == [("afa", "ss")]
+
+
+def test_report_gives_gap_against_afa_beside_both_against_ss(tmp_path):
+    from gap_rl.grid.report.tables import difference_rows
+
+    rng = np.random.default_rng(1)
+    for seed in range(3):
+        _with_episodes(tmp_path, "ss", seed, rng.random(30) < 0.5, range(100, 130))
+        _with_episodes(tmp_path, "afa", seed, rng.random(30) < 0.1, range(100, 130))
+        _with_episodes(tmp_path, "gap", seed, rng.random(30) < 0.9, range(100, 130))
+    diffs = {(d["label"], d["reference"]): d["difference"] for d in difference_rows(build_tables(results_of(tmp_path)))}
+    assert set(diffs) == {("AFA (VC-1)", "VC-1 + SS"), ("GAP (VC-1)", "VC-1 + SS"), ("GAP (VC-1)", "AFA (VC-1)")}
+    assert diffs["GAP (VC-1)", "AFA (VC-1)"] == pytest.approx(
+        diffs["GAP (VC-1)", "VC-1 + SS"] - diffs["AFA (VC-1)", "VC-1 + SS"])
+    assert diffs["GAP (VC-1)", "AFA (VC-1)"] > 0.5
+    make_report(tmp_path)
+    assert "| GAP (VC-1) − AFA (VC-1) |" in (tmp_path / "report" / "report.md").read_text()
+
+
 @pytest.mark.parametrize("same_episodes", [True, False])
 def test_difference_is_paired_only_when_seeds_and_episodes_match(tmp_path, same_episodes):
     from gap_rl.grid.report.tables import difference_rows

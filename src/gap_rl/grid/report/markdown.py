@@ -149,8 +149,9 @@ def _md_intervals(blocks, banner) -> list[str]:
     diffs = difference_rows(blocks)
     if diffs:
         methods = sorted({d["method"] for d in diffs})
-        out += ["### Difference to the from-scratch adapter (ss)", "",
-                "; ".join(methods) + f" ({diffs[0]['draws']:,} draws, 95% percentile interval). The last column "
+        out += ["### Differences between methods", "",
+                "Each method against the from-scratch adapter (ss), then GAP against each other method. "
+                + "; ".join(methods) + f" ({diffs[0]['draws']:,} draws, 95% percentile interval). The last column "
                 "is the half-width of the unpaired two-level bootstrap (each method resampled on its own).", "",
                 "| Task | N | Method − reference | difference | 95% interval | half-width | paired | "
                 "unpaired half-width |", "|---|---|---|---|---|---|---|---|"]

@@ -283,28 +283,44 @@ def _paired(cell: Cell, base: Cell) -> bool:
             and all(s is not None for s in cell.episode_seeds) and cell.episode_seeds == base.episode_seeds)
 
 
-def difference_rows(blocks: list[Block], reference: str = "ss") -> list[dict]:
-    """Every other method's pooled success minus the ``reference`` method's, per cell,
-    with a 95% two-level bootstrap interval (see :mod:`gap_rl.grid.stats`): paired when
-    both share seeds and episodes, with the unpaired interval's half-width beside it."""
+def comparisons(methods) -> list[tuple[str, str]]:
+    """The ``(method, reference)`` pairs the report compares among ``methods``: each method
+    against the from-scratch adapter (ss), then GAP, the method under study, against each
+    other one (the paper's "+16% over AFA" kind of contrast)."""
+    methods = {m for m in methods if m is not None}
+    order = [m for m in METHOD_ORDER if m in methods] + sorted(methods - set(METHOD_ORDER))
+    pairs = [(m, "ss") for m in order if m != "ss"] if "ss" in methods else []
+    if "gap" in methods:
+        pairs += [("gap", m) for m in order if m not in ("gap", "ss")]
+    return pairs
+
+
+def difference_rows(blocks: list[Block]) -> list[dict]:
+    """Pooled success of a method minus that of its reference, per cell and pair of
+    :func:`comparisons`, with a 95% two-level bootstrap interval (see :mod:`gap_rl.grid.stats`):
+    paired when both share seeds and episodes, with the unpaired interval's half-width
+    beside it. A pair is skipped in a block where its reference is not exactly one row."""
     out = []
     for b in blocks:
-        refs = [row for row in b.rows if row.config.get("method") == reference]
-        if len(refs) != 1:
-            continue
-        ref = refs[0]
-        for col in b.columns:
-            base = ref.cells.get(col)
-            if base is None or not base.outcomes:
+        by_method: dict[str, list[Row]] = {}
+        for row in b.rows:
+            by_method.setdefault(row.config.get("method"), []).append(row)
+        for method, reference in comparisons(by_method):
+            if len(by_method[reference]) != 1:
                 continue
-            for row in b.rows:
-                cell = row.cells.get(col)
-                if row is ref or cell is None or not cell.outcomes:
+            (ref,) = by_method[reference]
+            for col in b.columns:
+                base = ref.cells.get(col)
+                if base is None or not base.outcomes:
                     continue
-                diff = bootstrap_difference(cell.outcomes, base.outcomes, paired=_paired(cell, base))
-                unpaired = diff if not diff["paired"] else bootstrap_difference(cell.outcomes, base.outcomes)
-                out.append({"task": b.task, "num_demos": col, "label": row.label, "reference": ref.label, **diff,
-                            "unpaired_half_width": (unpaired["high"] - unpaired["low"]) / 2})
+                for row in by_method[method]:
+                    cell = row.cells.get(col)
+                    if cell is None or not cell.outcomes:
+                        continue
+                    diff = bootstrap_difference(cell.outcomes, base.outcomes, paired=_paired(cell, base))
+                    unpaired = diff if not diff["paired"] else bootstrap_difference(cell.outcomes, base.outcomes)
+                    out.append({"task": b.task, "num_demos": col, "label": row.label, "reference": ref.label, **diff,
+                                "unpaired_half_width": (unpaired["high"] - unpaired["low"]) / 2})
     return out
 
 
