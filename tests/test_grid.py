@@ -470,7 +470,7 @@ def test_ray_launcher_local_instance(tmp_path):
 # ---------------------------------------------------------------- the shipped grids
 
 
-SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 5, "curve": 2, "smoke": 2,
+SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "curve": 2, "smoke": 2,
            "stack_cube": 6, "stack_cube_curve": 2, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
@@ -502,8 +502,15 @@ def test_default_15demos_differs_from_the_8_seeds_only_in_num_demos():
         assert {**c, "num_demos": 30} == by_key[(c["method"], c["seed"])]
 
 
+def test_default_afa_adds_afa_to_the_15_demo_runs():
+    fifteen = {r.id for r in load_grid("default_15demos").runs if r.config["num_demos"] == 15}
+    afa = load_grid("default_afa")
+    assert afa.name == "default"  # the same results folder: GAP and SS are reused
+    assert {r.id for r in afa.runs if r.config["method"] != "afa"} == fifteen
+    assert {r.config["seed"] for r in afa.runs if r.config["method"] == "afa"} == set(range(5))
+
+
 @pytest.mark.parametrize("grid, reference, moved", [
-    ("default_afa", "default_15demos", {"method": "ss"}),  # AFA beside SS: same seeds, demos, episodes
     ("stack_cube", "default", {"task": "can"}),
     ("stack_cube_curve", "curve", {"task": "can"}),
 ])
