@@ -166,7 +166,7 @@ class ManiSkillBackend(Backend):
         self.action_low = np.asarray(space.low, dtype=np.float64)
         self.action_high = np.asarray(space.high, dtype=np.float64)
         self._pending_seed = seed
-        self._blank = None  # zero images (and masks) shaped like the last rendered frame
+        self._blank = None  # zero images (and masks) shaped like a rendered frame
 
     # ------------------------------------------------------------- actions
     def to_sim_action(self, action: np.ndarray) -> np.ndarray:
@@ -226,10 +226,11 @@ class ManiSkillBackend(Backend):
                     c: sensors[s]["segmentation"][0, ..., 0].cpu().numpy().astype(np.int64)
                     for c, s in zip(self.camera_names, self._sim_cams)
                 }
-            self._blank = (
-                {c: np.zeros_like(im) for c, im in images.items()},
-                None if seg is None else {c: np.zeros_like(m) for c, m in seg.items()},
-            )
+            if self._blank is None:  # a camera's output shape is fixed: build the blanks once
+                self._blank = (
+                    {c: np.zeros_like(im) for c, im in images.items()},
+                    None if seg is None else {c: np.zeros_like(m) for c, m in seg.items()},
+                )
         else:  # a step taken with the cameras off (see ``step``)
             images, seg = self._blank
         tcp = obs["extra"]["tcp_pose"][0].cpu().numpy().astype(np.float64)  # p (3), q wxyz (4)
@@ -253,7 +254,7 @@ class ManiSkillBackend(Backend):
 
     def step(self, action: np.ndarray, render: bool = True) -> tuple[Frame, float]:
         """``render=False`` takes the step with the cameras off; its frame's images (and
-        masks) are zeros shaped like the last rendered ones. Physics, success and the
+        masks) are zeros shaped like the rendered ones. Physics, success and the
         sparse reward do not depend on rendering, so the frames rendered later are those
         an always-rendering env would give."""
         raw = torch.as_tensor(self.to_sim_action(action), dtype=torch.float32)[None]
