@@ -5,6 +5,7 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
+from gap_rl.envs import SHIPPED_TASKS as SHIPPED
 from gap_rl.envs import TASKS, make_env
 
 ALL_TASKS = sorted(TASKS)
@@ -13,7 +14,7 @@ ALL_TASKS = sorted(TASKS)
 def test_registry_shape():
     expected = {
         "lift", "can", "square", "tool_hang", "stack_cube", "pick_cube", "place_sphere",
-        "lift_white", "place_sphere_white",
+        "lift_white", "place_sphere_white", "stack_cube_joints",
     }
     assert expected <= set(TASKS)
     assert TASKS["tool_hang"].entities == ("robot", "tool", "frame", "stand")
@@ -57,6 +58,47 @@ def test_env_specs_images_masks(task):
         assert out["next", "observation"].shape == (3, spec.proprio_dim)
     finally:
         env.close()
+
+
+def _arm_joints(backend) -> np.ndarray:
+    """The arm's joint positions, read from the simulator itself."""
+    if TASKS[backend.spec.name].simulator == "maniskill":
+        return backend.env.agent.robot.get_qpos()[0, :-2].cpu().numpy()
+    robot = backend.env.robots[0]
+    return backend.env.sim.data.qpos[robot._ref_joint_pos_indexes]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("ee_task,joints_task", [("stack_cube", "stack_cube_joints"), ("lift", "lift_joints")])
+def test_joint_proprio_is_the_ee_proprio_then_the_arm_joints(ee_task, joints_task):
+    """``proprio="ee_joints"``: the same first 9 entries, then the arm's 7 joint positions."""
+    import dataclasses
+
+    from gap_rl.envs import register_task, unregister_task
+
+    if joints_task not in TASKS:
+        register_task(dataclasses.replace(TASKS[ee_task], name=joints_task, proprio="ee_joints", proprio_dim=16))
+    try:
+        envs = {t: make_env(t, image_size=32, seed=1) for t in (ee_task, joints_task)}
+        try:
+            action = torch.zeros(TASKS[ee_task].action_dim)
+            action[0] = 0.3  # move the first joint (ManiSkill) / the end effector (robosuite)
+            obs = {}
+            for t, env in envs.items():
+                td = env.step(env.reset().set("action", action))
+                obs[t] = td["next", "observation"].numpy()
+            joints = _arm_joints(envs[joints_task].backend)
+            assert obs[joints_task].shape == (16,) and obs[ee_task].shape == (9,)
+            np.testing.assert_allclose(obs[joints_task][:9], obs[ee_task], atol=1e-5)
+            # robosuite samples its observables before the step's last physics substeps
+            np.testing.assert_allclose(obs[joints_task][9:], joints, atol=1e-3)
+            assert np.abs(joints).max() > 0.01  # a real arm configuration, not zeros
+        finally:
+            for env in envs.values():
+                env.close()
+    finally:
+        if joints_task not in SHIPPED:
+            unregister_task(joints_task)
 
 
 def _table_brightness(task, seed=0):
@@ -152,3 +194,28 @@ def test_closing_one_robosuite_env_leaves_the_others_frames_intact():
     finally:
         lift.close()
     assert torch.equal(alone, back)
+
+
+def test_lite_robot_assets_relink_to_the_current_install(tmp_path, monkeypatch):
+    """A cached mesh link into a vanished ManiSkill install (another venv, a deleted clone)
+    is pointed at the current one; the camera visual is dropped from the URDF copy."""
+    from gap_rl.envs import maniskill_env
+
+    install = tmp_path / "site" / "panda"
+    for sub in ("franka_description", "realsense2_description"):
+        (install / sub).mkdir(parents=True)
+    urdf = install / "panda_v3.urdf"
+    urdf.write_text('<robot name="p"><link name="camera_link"><visual/><collision/></link>'
+                    '<link name="panda_link0"><visual/></link></robot>')
+    monkeypatch.setenv("GAP_RL_CACHE_DIR", str(tmp_path / "cache"))
+    out_dir = tmp_path / "cache" / "maniskill_robots"
+    out_dir.mkdir(parents=True)
+    (out_dir / "franka_description").symlink_to(tmp_path / "deleted_clone" / "franka_description")
+
+    lite = maniskill_env._write_lite_urdf(str(urdf))
+
+    for sub in ("franka_description", "realsense2_description"):
+        assert (out_dir / sub).resolve() == (install / sub).resolve()
+    text = open(lite).read()
+    assert text.count("<visual") == 1 and "<collision" in text
+    assert maniskill_env._write_lite_urdf(str(urdf)) == lite  # idempotent

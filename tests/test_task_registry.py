@@ -105,6 +105,7 @@ def test_duplicate_name_is_refused_unless_overwrite(registry):
         ({"table_color": (1, 1, 1)}, "table_color", "RGBA"),
         ({"name": "has space"}, "name", "letters, digits"),
         ({"sim_kwargs": ["robots"]}, "sim_kwargs", "mapping"),
+        ({"proprio": "joints"}, "proprio", r"unknown proprio layout 'joints'; known: \['ee', 'ee_joints'\]"),
     ],
 )
 def test_malformed_spec_is_refused_naming_the_field(registry, change, field, message):

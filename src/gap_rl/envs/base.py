@@ -18,7 +18,7 @@ from torchrl.envs import EnvBase
 
 from .tasks import TaskSpec
 
-__all__ = ["Frame", "SimTaskEnv", "GarbageFrameError"]
+__all__ = ["Frame", "SimTaskEnv", "GarbageFrameError", "proprio_vector"]
 
 
 class GarbageFrameError(RuntimeError):
@@ -34,6 +34,16 @@ class Frame:
     proprio: np.ndarray  # float [D]
     state: np.ndarray  # float64 [S]
     success: bool
+
+
+def proprio_vector(spec: TaskSpec, eef_pos, eef_quat_xyzw, fingers, arm_joints) -> np.ndarray:
+    """The ``"observation"`` vector of ``spec.proprio`` (see :class:`TaskSpec`), float32."""
+    parts = [eef_pos, eef_quat_xyzw, fingers]
+    if spec.proprio == "ee_joints":
+        parts.append(arm_joints)
+    elif spec.proprio != "ee":
+        raise ValueError(f"task {spec.name!r}: unknown proprio layout {spec.proprio!r}; expected 'ee' or 'ee_joints'")
+    return np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1) for p in parts]).astype(np.float32)
 
 
 class Backend:

@@ -8,7 +8,9 @@ Control: ``pd_joint_pos`` (absolute joint targets), which is what ManiSkill's
 motion-planning solutions emit, so the same env serves demo collection and policy
 evaluation. Our action (8-D, [-1, 1]) is that controller's action rescaled linearly
 from its bounds: 7 arm joints (joint limits) and the gripper (-1 closed, +1 open).
-Proprio (9-D): TCP position (3), TCP quaternion xyzw (4), finger qpos (2).
+Proprio (``TaskSpec.proprio``): TCP position (3), TCP quaternion xyzw (4), finger qpos
+(2), 9-D; with ``"ee_joints"`` (``stack_cube_joints``) the 7 arm joint positions follow,
+16-D: the state the absolute joint targets are set against.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .base import Backend, Frame
+from .base import Backend, Frame, proprio_vector
 from .tasks import TaskSpec
 
 __all__ = ["ManiSkillBackend", "LITE_ROBOT_UID", "lite_robot_uid"]
@@ -56,13 +58,18 @@ def _write_lite_urdf(src_urdf: str) -> str:
     srdf = src.with_suffix(".srdf")
     if srdf.exists():
         shutil.copyfile(srdf, out.with_suffix(".srdf"))
+    # Mesh folders: links into this ManiSkill install. The cache outlives installs (another
+    # venv, a deleted clone), so a link that points elsewhere is replaced, atomically.
     for sub in ("franka_description", "realsense2_description"):
-        link_path = out_dir / sub
-        if not link_path.exists():
-            try:
-                link_path.symlink_to(src.parent / sub, target_is_directory=True)
-            except FileExistsError:
-                pass
+        link_path, target = out_dir / sub, src.parent / sub
+        if link_path.is_symlink() and os.readlink(link_path) == str(target):
+            continue
+        if link_path.exists() and not link_path.is_symlink():
+            continue  # a real folder someone put there: theirs
+        tmp_link = out_dir / f".{sub}.tmp{os.getpid()}"
+        tmp_link.unlink(missing_ok=True)
+        tmp_link.symlink_to(target, target_is_directory=True)
+        os.replace(tmp_link, link_path)
     return str(out)
 
 
@@ -235,8 +242,8 @@ class ManiSkillBackend(Backend):
             images, seg = self._blank
         tcp = obs["extra"]["tcp_pose"][0].cpu().numpy().astype(np.float64)  # p (3), q wxyz (4)
         quat_xyzw = np.concatenate([tcp[4:7], tcp[3:4]])
-        fingers = obs["agent"]["qpos"][0, -2:].cpu().numpy()
-        proprio = np.concatenate([tcp[:3], quat_xyzw, fingers]).astype(np.float32)
+        qpos = obs["agent"]["qpos"][0].cpu().numpy()  # arm joints, then the two fingers
+        proprio = proprio_vector(self.spec, tcp[:3], quat_xyzw, qpos[-2:], qpos[:-2])
         state = self.env.get_state().reshape(-1).cpu().numpy().astype(np.float64)
         return Frame(images, seg, proprio, state, bool(torch.as_tensor(success).reshape(-1)[0]))
 

@@ -27,7 +27,7 @@ import re
 from types import MappingProxyType
 from typing import Any, Callable, Mapping
 
-from .tasks import _REGISTRY, SHIPPED_TASKS, SIMULATORS, TASKS, TaskSpec
+from .tasks import _REGISTRY, PROPRIO_LAYOUTS, SHIPPED_TASKS, SIMULATORS, TASKS, TaskSpec
 
 __all__ = [
     "TaskSpecError",
@@ -179,6 +179,8 @@ def task_spec(spec: TaskSpec | Mapping[str, Any]) -> TaskSpec:
     for key in ("max_episode_steps", "action_dim", "proprio_dim"):
         if key in fields:
             _positive_int(name, key, fields[key])
+    if "proprio" in fields and fields["proprio"] not in PROPRIO_LAYOUTS:
+        raise TaskSpecError(name, "proprio", f"unknown proprio layout {fields['proprio']!r}; known: {list(PROPRIO_LAYOUTS)}")
     if "table_color" in fields:
         fields["table_color"] = _table_color(name, fields["table_color"])
     if "sim_kwargs" in fields:

@@ -14,7 +14,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
-from .base import Backend, Frame
+from .base import Backend, Frame, proprio_vector
 from .tasks import TaskSpec
 
 __all__ = ["RobosuiteBackend"]
@@ -247,11 +247,12 @@ class RobosuiteBackend(Backend):
         seg = None
         if self._masks:
             seg = {c: obs[f"{s}_segmentation_instance"][..., 0] for c, s in zip(self.camera_names, self._sim_cams)}
-        proprio = np.concatenate([obs["robot0_eef_pos"], obs["robot0_eef_quat"], obs["robot0_gripper_qpos"]])
+        proprio = proprio_vector(self.spec, obs["robot0_eef_pos"], obs["robot0_eef_quat"],
+                                 obs["robot0_gripper_qpos"], obs["robot0_joint_pos"])
         return Frame(
             images=images,
             segmentation=seg,
-            proprio=proprio.astype(np.float32),
+            proprio=proprio,
             state=self.env.sim.get_state().flatten().astype(np.float64),
             success=bool(self.env._check_success()),
         )

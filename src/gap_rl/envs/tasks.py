@@ -12,10 +12,13 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Mapping
 
-__all__ = ["SHIPPED_TASKS", "SIMULATORS", "TASKS", "TaskSpec"]
+__all__ = ["PROPRIO_LAYOUTS", "SHIPPED_TASKS", "SIMULATORS", "TASKS", "TaskSpec"]
 
 #: simulators :func:`gap_rl.envs.make_env` has a backend for.
 SIMULATORS = ("robosuite", "maniskill")
+
+#: what ``"observation"`` can hold (:attr:`TaskSpec.proprio`).
+PROPRIO_LAYOUTS = ("ee", "ee_joints")
 
 
 def _frozen(d: dict) -> Mapping:
@@ -39,6 +42,11 @@ class TaskSpec:
         max_episode_steps: default episode limit (robomimic: 400, tool hang 700).
         action_dim: size of the action vector (all in [-1, 1]).
         proprio_dim: size of ``"observation"``.
+        proprio: what ``"observation"`` holds (:data:`PROPRIO_LAYOUTS`): ``"ee"``, the
+            end-effector position (3), its quaternion xyzw (4) and the two finger joints
+            (2); ``"ee_joints"``, that followed by the arm's joint positions (Panda: 7),
+            the state that an absolute joint-target action (ManiSkill's ``pd_joint_pos``)
+            is a target for.
         table_color: RGBA for the table top, or ``None`` for the simulator's default.
         sim_kwargs: extra keyword arguments for the simulator constructor
             (``robosuite.make`` / ``gym.make``), e.g. ``{"robots": "IIWA"}``.
@@ -56,6 +64,7 @@ class TaskSpec:
     max_episode_steps: int
     action_dim: int
     proprio_dim: int = 9
+    proprio: str = "ee"
     table_color: tuple[float, float, float, float] | None = None
     sim_kwargs: Mapping[str, object] = field(default_factory=lambda: _frozen({}))
 
@@ -115,6 +124,9 @@ SHIPPED_TASKS: Mapping[str, TaskSpec] = _frozen(
             ),
             # ManiSkill limits cover the motion-planning solutions (~70-120 steps).
             _ms("stack_cube", "StackCube-v1", ["cubeA", "cubeB"], 250),
+            # the same task with the arm's joint positions in the proprio: the policy then
+            # sees the state its pd_joint_pos targets are set against
+            _ms("stack_cube_joints", "StackCube-v1", ["cubeA", "cubeB"], 250, proprio="ee_joints", proprio_dim=16),
             _ms("pick_cube", "PickCube-v1", ["cube"], 200),
             _ms("place_sphere", "PlaceSphere-v1", ["sphere", "bin"], 250),
             _ms("place_sphere_white", "PlaceSphere-v1", ["sphere", "bin"], 250, table_color=WHITE),
