@@ -16,7 +16,8 @@ $(STAMPS)/system: scripts/install_system_packages.sh
 	bash scripts/install_system_packages.sh
 	@mkdir -p $(STAMPS) && touch $@
 
-$(STAMPS)/venv: pyproject.toml
+$(STAMPS)/venv: pyproject.toml scripts/check_disk_space.sh
+	test -x $(PY) || bash scripts/check_disk_space.sh $(abspath $(VENV)) 12
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e ".[dev]"
