@@ -1,5 +1,7 @@
 """Task registry and TorchRL env wrappers (robosuite, ManiSkill)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -196,26 +198,34 @@ def test_closing_one_robosuite_env_leaves_the_others_frames_intact():
     assert torch.equal(alone, back)
 
 
-def test_lite_robot_assets_relink_to_the_current_install(tmp_path, monkeypatch):
-    """A cached mesh link into a vanished ManiSkill install (another venv, a deleted clone)
-    is pointed at the current one; the camera visual is dropped from the URDF copy."""
+def test_lite_robot_assets_are_per_install_and_relink_to_it(tmp_path, monkeypatch):
+    """Two ManiSkill installs (a CI clone's venv beside the work tree's) get their own lite
+    robot folders; a cached mesh link into a vanished install is pointed at the current one;
+    the camera visual is dropped from the URDF copy."""
     from gap_rl.envs import maniskill_env
 
-    install = tmp_path / "site" / "panda"
-    for sub in ("franka_description", "realsense2_description"):
-        (install / sub).mkdir(parents=True)
-    urdf = install / "panda_v3.urdf"
-    urdf.write_text('<robot name="p"><link name="camera_link"><visual/><collision/></link>'
-                    '<link name="panda_link0"><visual/></link></robot>')
+    def install(name):
+        robot = tmp_path / name / "panda"
+        for sub in ("franka_description", "realsense2_description"):
+            (robot / sub).mkdir(parents=True)
+        urdf = robot / "panda_v3.urdf"
+        urdf.write_text('<robot name="p"><link name="camera_link"><visual/><collision/></link>'
+                        '<link name="panda_link0"><visual/></link></robot>')
+        return urdf
+
     monkeypatch.setenv("GAP_RL_CACHE_DIR", str(tmp_path / "cache"))
-    out_dir = tmp_path / "cache" / "maniskill_robots"
+    urdf, other = install("site"), install("clone_site")
+    out_dir = maniskill_env._asset_dir(urdf.parent)
     out_dir.mkdir(parents=True)
-    (out_dir / "franka_description").symlink_to(tmp_path / "deleted_clone" / "franka_description")
+    (out_dir / "franka_description").symlink_to(tmp_path / "deleted" / "franka_description")
 
     lite = maniskill_env._write_lite_urdf(str(urdf))
+    other_lite = maniskill_env._write_lite_urdf(str(other))
 
+    assert Path(lite).parent == out_dir and Path(other_lite).parent != out_dir
     for sub in ("franka_description", "realsense2_description"):
-        assert (out_dir / sub).resolve() == (install / sub).resolve()
+        assert (out_dir / sub).resolve() == (urdf.parent / sub).resolve()
+        assert (Path(other_lite).parent / sub).resolve() == (other.parent / sub).resolve()
     text = open(lite).read()
     assert text.count("<visual") == 1 and "<collision" in text
     assert maniskill_env._write_lite_urdf(str(urdf)) == lite  # idempotent

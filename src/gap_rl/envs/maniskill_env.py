@@ -15,6 +15,7 @@ Proprio (``TaskSpec.proprio``): TCP position (3), TCP quaternion xyzw (4), finge
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import types
@@ -33,9 +34,12 @@ _STOCK_UID = "panda_wristcam"
 _registered = False
 
 
-def _asset_dir() -> Path:
+def _asset_dir(install: Path) -> Path:
+    """Where the lite robot of the ManiSkill robot folder ``install`` lives: one folder per
+    install, so venvs sharing the cache (a CI clone beside the work tree) never share links."""
     root = os.environ.get("GAP_RL_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "gap_rl"))
-    return Path(root) / "maniskill_robots"
+    tag = hashlib.sha256(str(install.resolve()).encode()).hexdigest()[:12]
+    return Path(root) / "maniskill_robots" / tag
 
 
 def _write_lite_urdf(src_urdf: str) -> str:
@@ -43,7 +47,7 @@ def _write_lite_urdf(src_urdf: str) -> str:
     import xml.etree.ElementTree as ET
 
     src = Path(src_urdf)
-    out_dir = _asset_dir()
+    out_dir = _asset_dir(src.parent)
     out_dir.mkdir(parents=True, exist_ok=True)
     root = ET.parse(src).getroot()
     for link in root.iter("link"):
@@ -58,8 +62,8 @@ def _write_lite_urdf(src_urdf: str) -> str:
     srdf = src.with_suffix(".srdf")
     if srdf.exists():
         shutil.copyfile(srdf, out.with_suffix(".srdf"))
-    # Mesh folders: links into this ManiSkill install. The cache outlives installs (another
-    # venv, a deleted clone), so a link that points elsewhere is replaced, atomically.
+    # Mesh folders: links into this ManiSkill install. The cache outlives installs (a venv
+    # deleted and made again elsewhere), so a link that points elsewhere is replaced, atomically.
     for sub in ("franka_description", "realsense2_description"):
         link_path, target = out_dir / sub, src.parent / sub
         if link_path.is_symlink() and os.readlink(link_path) == str(target):
