@@ -16,7 +16,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from .tasks import TaskSpec
+from .tasks import PROPRIO_LAYOUTS, TaskSpec
 
 __all__ = ["Frame", "SimTaskEnv", "GarbageFrameError", "proprio_vector"]
 
@@ -42,7 +42,7 @@ def proprio_vector(spec: TaskSpec, eef_pos, eef_quat_xyzw, fingers, arm_joints) 
     if spec.proprio == "ee_joints":
         parts.append(arm_joints)
     elif spec.proprio != "ee":
-        raise ValueError(f"task {spec.name!r}: unknown proprio layout {spec.proprio!r}; expected 'ee' or 'ee_joints'")
+        raise ValueError(f"task {spec.name!r}: unknown proprio layout {spec.proprio!r}; known: {list(PROPRIO_LAYOUTS)}")
     return np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1) for p in parts]).astype(np.float32)
 
 
