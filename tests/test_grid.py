@@ -470,7 +470,7 @@ def test_ray_launcher_local_instance(tmp_path):
 # ---------------------------------------------------------------- the shipped grids
 
 
-SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "curve": 2, "smoke": 2,
+SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "curve": 2, "smoke": 2,
            "stack_cube": 6, "stack_cube_curve": 2, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
@@ -508,6 +508,16 @@ def test_default_afa_adds_afa_to_the_15_demo_runs():
     assert afa.name == "default"  # the same results folder: GAP and SS are reused
     assert {r.id for r in afa.runs if r.config["method"] != "afa"} == fifteen
     assert {r.config["seed"] for r in afa.runs if r.config["method"] == "afa"} == set(range(5))
+
+
+def test_default_afa30_is_default_afa_at_30_demos_beside_the_8_seed_runs():
+    afa15, afa30 = load_grid("default_afa"), load_grid("default_afa30")
+    assert afa30.name == "default"
+    eight = {r.id for r in load_grid("default_8seeds").runs}
+    assert {r.id for r in afa30.runs if r.config["method"] != "afa"} < eight  # GAP and SS are reused
+    by_key = {(r.config["method"], r.config["seed"]): r.config for r in afa15.runs}
+    for r in afa30.runs:
+        assert {**r.config, "num_demos": 15} == by_key[(r.config["method"], r.config["seed"])]
 
 
 @pytest.mark.parametrize("grid, reference, moved", [
