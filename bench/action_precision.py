@@ -34,14 +34,23 @@ import numpy as np
 import torch
 
 
-def _demo_actions(demo_file: Path, index: int) -> np.ndarray:
+def _read_demos(demo_file: Path, count: int) -> list[tuple[int, np.ndarray]]:
+    """``(env seed, actions)`` of the file's first ``count`` demos, read once."""
     import h5py
 
+    from gap_rl.data.hdf5_reader import list_demos
+
+    names = list_demos(demo_file)
+    if count > len(names):
+        raise ValueError(f"{demo_file}: asked for {count} demos, the file has {len(names)}")
     with h5py.File(demo_file, "r") as f:
-        name = f"demo_{index}"
-        if name not in f["data"]:
-            raise KeyError(f"{demo_file}: no demo {name!r} (it has {len(f['data'])})")
-        return f["data"][name]["actions"][:].astype(np.float32)
+        out = []
+        for name in names[:count]:
+            demo = f["data"][name]
+            if "seed" not in demo.attrs:
+                raise KeyError(f"{demo_file}: demo {name!r} has no 'seed' attribute (collected by gap_rl.collect?)")
+            out.append((int(demo.attrs["seed"]), demo["actions"][:].astype(np.float32)))
+    return out
 
 
 def _env_steps(env, td, actions):
@@ -58,7 +67,7 @@ def _env_steps(env, td, actions):
     return td, False
 
 
-def teacher_forced_error(task: str, policy_dir: Path, demo_file: Path, demos: list[int], execute: int,
+def teacher_forced_error(task: str, policy_dir: Path, demos: list[tuple[int, np.ndarray]], execute: int,
                          image_size: int) -> dict:
     from gap_rl.envs import make_env
     from gap_rl.loops.evaluate import policy_env
@@ -71,9 +80,8 @@ def teacher_forced_error(task: str, policy_dir: Path, demo_file: Path, demos: li
     backbone = backbone_from_meta(meta["backbone"], weights_from_meta(meta["backbone"]))
     actor = DiffusionChunkActor(policy, num_inference_steps=10, seed=0)
     errors = []
-    for d in demos:
-        actions = _demo_actions(demo_file, d)
-        env = policy_env(make_env(task, image_size=image_size, seed=d), policy, backbone)
+    for seed, actions in demos:
+        env = policy_env(make_env(task, image_size=image_size, seed=seed), policy, backbone)
         try:
             td = env.reset()
             for t in range(0, len(actions) - execute + 1, execute):
@@ -83,10 +91,11 @@ def teacher_forced_error(task: str, policy_dir: Path, demo_file: Path, demos: li
                 td, _ = _env_steps(env, td, actions[t:t + execute])
         finally:
             env.close()
-    return {"demos": demos, "replans": len(errors), "mean_abs_error": [round(float(e), 5) for e in np.mean(errors, 0)]}
+    return {"demo_seeds": [seed for seed, _ in demos], "replans": len(errors),
+            "mean_abs_error": [round(float(e), 5) for e in np.mean(errors, 0)]}
 
 
-def noisy_replay(task: str, demo_file: Path, demos: list[int], error: np.ndarray, settings, execute: int,
+def noisy_replay(task: str, demos: list[tuple[int, np.ndarray]], error: np.ndarray, settings, execute: int,
                  seed: int) -> list[dict]:
     from gap_rl.envs import make_env
 
@@ -98,8 +107,7 @@ def noisy_replay(task: str, demo_file: Path, demos: list[int], error: np.ndarray
         for mode, scale in settings:
             sigma = scale * math.sqrt(math.pi / 2) * error
             wins = 0
-            for d in demos:
-                actions = _demo_actions(demo_file, d)
+            for demo_seed, actions in demos:
                 # past the demo's end, hold its last action (a plan that ended just short)
                 actions = np.concatenate([actions, np.repeat(actions[-1:], 2 * execute, 0)])
                 noisy = actions.copy()
@@ -107,7 +115,7 @@ def noisy_replay(task: str, demo_file: Path, demos: list[int], error: np.ndarray
                     if mode == "iid" or t % execute == 0:
                         noise = rng.normal(0.0, sigma)
                     noisy[t, arm] += noise
-                env.backend.seed(d)
+                env.backend.seed(demo_seed)
                 _, success = _env_steps(env, env.reset(), np.clip(noisy, -1, 1))
                 wins += success
             out.append({"noise": mode, "scale": scale, "successes": wins, "episodes": len(demos)})
@@ -137,11 +145,11 @@ def main(argv=None) -> int:
         p.error(f"--demos: no file {args.demos}")
 
     start = time.perf_counter()
+    demos = _read_demos(args.demos, max(args.replay_demos, args.teacher_demos if args.policy else 0))
     result = {"task": args.task, "demos_file": str(args.demos), "execute": args.execute, "seed": args.seed}
     if args.policy is not None:
         print(f"teacher-forced error of {args.policy} on demos 0..{args.teacher_demos - 1}", flush=True)
-        tf = teacher_forced_error(args.task, args.policy, args.demos, list(range(args.teacher_demos)),
-                                  args.execute, args.image_size)
+        tf = teacher_forced_error(args.task, args.policy, demos[:args.teacher_demos], args.execute, args.image_size)
         print(f"  mean |chunk - demo| per action dim: {tf['mean_abs_error']}", flush=True)
         result.update(policy=str(args.policy), teacher_forced=tf)
     from gap_rl.envs import TASKS
@@ -153,8 +161,8 @@ def main(argv=None) -> int:
     settings = [("none", 0.0), ("iid", 1.0)] + [("chunk", float(s)) for s in args.scales]
     print(f"noisy replay of demos 0..{args.replay_demos - 1}", flush=True)
     result["arm_error"] = error.tolist()
-    result["noisy_replay"] = noisy_replay(args.task, args.demos, list(range(args.replay_demos)), error, settings,
-                                          args.execute, args.seed)
+    result["noisy_replay"] = noisy_replay(args.task, demos[:args.replay_demos], error, settings, args.execute,
+                                          args.seed)
     result["seconds"] = round(time.perf_counter() - start, 1)
     if args.out:
         from gap_rl.atomic import atomic_write_json

@@ -64,7 +64,7 @@ def test_env_specs_images_masks(task):
 
 def _arm_joints(backend) -> np.ndarray:
     """The arm's joint positions, read from the simulator itself."""
-    if TASKS[backend.spec.name].simulator == "maniskill":
+    if backend.spec.simulator == "maniskill":
         return backend.env.agent.robot.get_qpos()[0, :-2].cpu().numpy()
     robot = backend.env.robots[0]
     return backend.env.sim.data.qpos[robot._ref_joint_pos_indexes]
