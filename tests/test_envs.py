@@ -16,7 +16,7 @@ ALL_TASKS = sorted(TASKS)
 def test_registry_shape():
     expected = {
         "lift", "can", "square", "tool_hang", "stack_cube", "pick_cube", "place_sphere",
-        "lift_white", "place_sphere_white", "stack_cube_joints",
+        "lift_white", "place_sphere_white", "stack_cube_joints", "stack_cube_ee",
     }
     assert expected <= set(TASKS)
     assert TASKS["tool_hang"].entities == ("robot", "tool", "frame", "stand")
@@ -101,6 +101,28 @@ def test_joint_proprio_is_the_ee_proprio_then_the_arm_joints(ee_task, joints_tas
     finally:
         if joints_task not in SHIPPED:
             unregister_task(joints_task)
+
+
+@pytest.mark.slow
+def test_ee_delta_task_moves_the_hand_toward_the_commanded_offset():
+    """``stack_cube_ee`` (pd_ee_delta_pose): +0.5 on an axis sets a target 5 cm (0.1 m at
+    1.0) along the robot base's axis from where the hand is; one control step moves the
+    TCP part of the way there along that axis only."""
+    assert TASKS["stack_cube_ee"].action_dim == 7 and TASKS["stack_cube"].action_dim == 8
+    env = make_env("stack_cube_ee", image_size=32, seed=1)
+    try:
+        assert env.action_spec.shape == (7,)
+        td = env.reset()
+        for axis in (0, 2):
+            start = td["observation"][:3].clone()
+            action = torch.zeros(7)
+            action[axis], action[-1] = 0.5, 1.0
+            td = env.step(td.set("action", action))["next"]
+            moved = (td["observation"][:3] - start).numpy()
+            assert 0.005 < moved[axis] <= 0.05, (axis, moved)
+            assert np.abs(np.delete(moved, axis)).max() < moved[axis] / 3, (axis, moved)
+    finally:
+        env.close()
 
 
 def _table_brightness(task, seed=0):

@@ -9,7 +9,7 @@ from gap_rl.envs.experts import ToolHangExpert, make_expert, run_episode
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("task", ["lift", "stack_cube"])
+@pytest.mark.parametrize("task", ["lift", "stack_cube", "stack_cube_ee"])
 def test_scripted_episode_succeeds(task):
     env = make_env(task, image_size=64, masks=True)
     try:

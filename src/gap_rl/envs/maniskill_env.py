@@ -4,10 +4,13 @@ Robot: ``panda_wristcam_lite`` = ManiSkill's ``panda_wristcam`` (same URDF, same
 hand-camera mount and collision) without the 425k-triangle camera visual mesh, which
 halves render speed; the table scene is initialised exactly as for ``panda_wristcam``.
 
-Control: ``pd_joint_pos`` (absolute joint targets), which is what ManiSkill's
-motion-planning solutions emit, so the same env serves demo collection and policy
-evaluation. Our action (8-D, [-1, 1]) is that controller's action rescaled linearly
-from its bounds: 7 arm joints (joint limits) and the gripper (-1 closed, +1 open).
+Control: ``pd_joint_pos`` (absolute joint targets) unless the task's ``sim_kwargs`` name
+another ``control_mode`` (``stack_cube_ee``: ``pd_ee_delta_pose``). ``pd_joint_pos`` is
+what ManiSkill's motion-planning solutions emit; for another mode the expert converts
+them (:mod:`gap_rl.envs.experts.maniskill`). Our action ([-1, 1]) is the controller's
+action rescaled linearly from its bounds: for ``pd_joint_pos`` 7 arm joints (joint
+limits) and the gripper (-1 closed, +1 open), 8-D; for ``pd_ee_delta_pose`` the
+controller's own normalised action, 7-D.
 Proprio (``TaskSpec.proprio``): TCP position (3), TCP quaternion xyzw (4), finger qpos
 (2), 9-D; with ``"ee_joints"`` (``stack_cube_joints``) the 7 arm joint positions follow,
 16-D: the state the absolute joint targets are set against.

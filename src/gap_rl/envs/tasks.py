@@ -92,7 +92,7 @@ def _rs(name, sim_id, entities, sources, steps=400, **kw):
     )
 
 
-def _ms(name, sim_id, entities, steps, **kw):
+def _ms(name, sim_id, entities, steps, action_dim=8, **kw):
     return TaskSpec(
         name=name,
         simulator="maniskill",
@@ -101,7 +101,7 @@ def _ms(name, sim_id, entities, steps, **kw):
         entities=("robot",) + tuple(entities),
         entity_sources=_frozen({e: (e,) for e in entities}),
         max_episode_steps=steps,
-        action_dim=8,
+        action_dim=action_dim,
         **kw,
     )
 
@@ -127,6 +127,13 @@ SHIPPED_TASKS: Mapping[str, TaskSpec] = _frozen(
             # the same task with the arm's joint positions in the proprio: the policy then
             # sees the state its pd_joint_pos targets are set against
             _ms("stack_cube_joints", "StackCube-v1", ["cubeA", "cubeB"], 250, proprio="ee_joints", proprio_dim=16),
+            # the same task driven by end-effector deltas (pd_ee_delta_pose: 3 position and 3
+            # axis-angle entries, 0.1 m / 0.1 rad at +-1, then the gripper), relative to where
+            # the hand is; the experts' joint plans are converted to it
+            _ms(
+                "stack_cube_ee", "StackCube-v1", ["cubeA", "cubeB"], 250, action_dim=7,
+                sim_kwargs=_frozen({"control_mode": "pd_ee_delta_pose"}),
+            ),
             _ms("pick_cube", "PickCube-v1", ["cube"], 200),
             _ms("place_sphere", "PlaceSphere-v1", ["sphere", "bin"], 250),
             _ms("place_sphere_white", "PlaceSphere-v1", ["sphere", "bin"], 250, table_color=WHITE),

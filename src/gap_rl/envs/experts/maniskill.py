@@ -1,6 +1,11 @@
 """ManiSkill experts: ManiSkill's own motion-planning solutions, run on a state-only twin
 of the env from the current simulator state; the planned ``pd_joint_pos`` actions are
-then replayed open loop on the real env."""
+then replayed open loop on the real env.
+
+A task whose env uses another control mode (``TaskSpec.sim_kwargs["control_mode"]``,
+e.g. ``stack_cube_ee``'s ``pd_ee_delta_pose``) gets the plan converted first: ManiSkill's
+``from_pd_joint_pos`` tracks the planned joint targets closed loop on a second twin in
+that control mode, and the actions it sends there are what the real env replays."""
 
 from __future__ import annotations
 
@@ -8,6 +13,9 @@ import numpy as np
 import torch
 
 from gap_rl.envs.experts.base import Expert
+
+#: the control mode ManiSkill's motion-planning solutions emit.
+PLAN_CONTROL_MODE = "pd_joint_pos"
 
 _SOLVERS = {
     "StackCube-v1": "solveStackCube",
@@ -46,9 +54,10 @@ class ManiSkillMotionPlanningExpert(Expert):
     """Runs ``mani_skill.examples.motionplanning.panda.solutions`` on a state-only twin.
 
     ``reset(td)`` copies the real env's simulator state into the twin, runs the
-    solution there and keeps its ``pd_joint_pos`` actions; ``act`` replays them
-    (normalised to our [-1, 1] action) and then holds the last one.
-    ``planned_success`` tells whether the plan succeeded on the twin.
+    solution there and keeps its ``pd_joint_pos`` actions (converted to the real env's
+    control mode on a second twin when that differs); ``act`` replays them (normalised
+    to our [-1, 1] action) and then holds still. ``planned_success`` tells whether the
+    plan (after conversion, when there is one) succeeded on its twin.
     """
 
     def __init__(self, env, max_plan_tries: int = 1):
@@ -62,20 +71,42 @@ class ManiSkillMotionPlanningExpert(Expert):
         kwargs = dict(backend.make_kwargs)
         kwargs.update(obs_mode="state", render_backend="none")
         kwargs.pop("sensor_configs", None)
-        self.twin = gym.make(backend.spec.sim_id, **kwargs)
-        self.twin.unwrapped.reset(seed=0)
-        if backend.robot_uid != "panda_wristcam":
-            from gap_rl.envs.maniskill_env import _patch_table_scene_init
-
-            _patch_table_scene_init(self.twin.unwrapped)
+        self.control_mode = kwargs.get("control_mode", PLAN_CONTROL_MODE)
+        self.twin = self._make_twin(gym, dict(kwargs, control_mode=PLAN_CONTROL_MODE))
+        # the env the plan is converted on: same control mode as the real env
+        self.convert_twin = None
+        if self.control_mode != PLAN_CONTROL_MODE:
+            self.convert_twin = self._make_twin(gym, kwargs)
         self.actions: list[np.ndarray] = []
         self.planned_success = False
 
+    def _make_twin(self, gym, kwargs):
+        twin = gym.make(self.backend.spec.sim_id, **kwargs)
+        twin.unwrapped.reset(seed=0)
+        if self.backend.robot_uid != "panda_wristcam":
+            from gap_rl.envs.maniskill_env import _patch_table_scene_init
+
+            _patch_table_scene_init(twin.unwrapped)
+        return twin
+
+    def _sync(self, twin) -> None:
+        """Put ``twin`` in the real env's current simulator state."""
+        twin.unwrapped.reset(seed=0)
+        twin.unwrapped.set_state_dict(self.backend.env.get_state_dict())
+
+    def _convert(self, plan: list[np.ndarray]) -> tuple[list[np.ndarray], dict]:
+        """The actions that track ``plan`` (``pd_joint_pos``) in the real env's control
+        mode, from the real env's current state, and the last step's info."""
+        from mani_skill.trajectory.utils.actions.conversion import from_pd_joint_pos
+
+        self._sync(self.twin)
+        self._sync(self.convert_twin)
+        rec = _PlanRecorder(self.convert_twin)
+        info = from_pd_joint_pos(self.control_mode, np.asarray(plan), self.twin.unwrapped, rec)
+        return rec.actions, info
+
     def reset(self, td):
-        real = self.backend.env
-        twin = self.twin.unwrapped
-        twin.reset(seed=0)
-        twin.set_state_dict(real.get_state_dict())
+        self._sync(self.twin)
         rec = _PlanRecorder(self.twin)
         import contextlib
         import io
@@ -85,15 +116,31 @@ class ManiSkillMotionPlanningExpert(Expert):
                 self.solve(rec, seed=None, debug=False, vis=False)
             except Exception as e:  # noqa: BLE001 - a failed plan is a failed demo, not a crash
                 self.plan_error = repr(e)
-        info = rec.last_info
+        raw_actions, info = rec.actions, rec.last_info
+        if self.convert_twin is not None and raw_actions:
+            raw_actions, info = self._convert(raw_actions)
         self.planned_success = bool(info.get("success", torch.zeros(1)).reshape(-1)[0]) if info else False
-        self.actions = [self.backend.from_sim_action(a) for a in rec.actions]
+        self.actions = [self.backend.from_sim_action(a) for a in raw_actions]
         self.i = 0
 
+    def _hold_still(self) -> np.ndarray:
+        """Our action that keeps the arm where it is: its joint positions as targets, or
+        zero motion for a delta controller, with the plan's last gripper command (open
+        when there is no plan)."""
+        if self.control_mode == PLAN_CONTROL_MODE:
+            arm = self.backend.env.agent.robot.get_qpos()[0, :7].cpu().numpy()
+            a = self.backend.from_sim_action(np.r_[arm, 1.0])
+        else:
+            a = self.backend.from_sim_action(np.zeros(self.backend.action_dim()))
+        a[-1] = self.actions[-1][-1] if self.actions else 1.0
+        return a
+
     def act(self, td) -> torch.Tensor:
-        if not self.actions:
-            raw = self.backend.env.agent.robot.get_qpos()[0, :7].cpu().numpy()
-            self.actions = [self.backend.from_sim_action(np.r_[raw, 1.0])]
-        a = self.actions[min(self.i, len(self.actions) - 1)]
+        if self.i < len(self.actions):
+            a = self.actions[self.i]
+        elif self.control_mode == PLAN_CONTROL_MODE and self.actions:
+            a = self.actions[-1]  # an absolute target: holding it holds the pose
+        else:
+            a = self._hold_still()
         self.i += 1
         return torch.as_tensor(a, dtype=torch.float32)
