@@ -24,6 +24,11 @@ def test_scripted_episode_succeeds(task):
     assert traj["action"].dtype == torch.float32 and traj["action"].abs().max() <= 1.0
     assert ("agentview", "masks") in traj.keys(include_nested=True)
     assert traj["state"].shape[0] == n
+    if task == "stack_cube_ee":
+        # past its plan a delta-controlled expert holds still: zero motion, last gripper command
+        expert.i = len(expert.actions)
+        hold = expert.act(None)
+        assert torch.equal(hold[:-1], torch.zeros(6)) and hold[-1].item() == expert.actions[-1][-1]
 
 
 def test_make_expert_unknown_task():
