@@ -71,13 +71,11 @@ def teacher_forced_error(task: str, policy_dir: Path, demos: list[tuple[int, np.
                          image_size: int) -> dict:
     from gap_rl.envs import make_env
     from gap_rl.loops.evaluate import policy_env
-    from gap_rl.models.backbones.factory import backbone_from_meta
     from gap_rl.policy.actor import DiffusionChunkActor
-    from gap_rl.policy.io import load_policy
-    from gap_rl.viz.predictor import weights_from_meta
+    from gap_rl.policy.io import frozen_backbone, load_policy
 
     policy, meta = load_policy(policy_dir)
-    backbone = backbone_from_meta(meta["backbone"], weights_from_meta(meta["backbone"]))
+    backbone = frozen_backbone(meta)
     actor = DiffusionChunkActor(policy, num_inference_steps=10, seed=0)
     errors = []
     for seed, actions in demos:

@@ -54,16 +54,10 @@ def main(argv=None) -> int:
     from gap_rl.atomic import atomic_write_json
     from gap_rl.envs import make_env
     from gap_rl.loops.evaluate import evaluate_policy
-    from gap_rl.models.backbones.factory import backbone_from_meta
-    from gap_rl.policy.io import load_policy
-    from gap_rl.viz.predictor import weights_from_meta
+    from gap_rl.policy.io import frozen_backbone, load_policy
 
     policy, meta = load_policy(args.policy)
-    backbone = None
-    if meta["encoder"]["inputs"] == "features":  # a frozen backbone feeds the policy
-        bb = meta["backbone"]
-        weights = weights_from_meta(bb) if args.weights == "meta" else args.weights
-        backbone = backbone_from_meta(bb, weights)
+    backbone = frozen_backbone(meta, args.weights)
     on_rollout = None
     if args.videos:
         import torch

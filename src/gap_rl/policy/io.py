@@ -89,6 +89,21 @@ def load_policy(folder: str | Path, *, weights="meta") -> tuple[DiffusionPolicy,
     return policy.eval(), meta
 
 
+def frozen_backbone(meta: dict, weights="meta"):
+    """The frozen backbone that feeds a policy saved with ``meta`` (its ``policy.json``), or
+    ``None`` when the policy trains its own (``encoder.inputs == "pixels"``: the backbone is
+    inside the policy). ``weights``: ``"meta"``, the weights the meta records
+    (:func:`gap_rl.viz.predictor.weights_from_meta`); else ``None`` / ``"pretrained"`` / a path."""
+    from gap_rl.models.backbones.factory import backbone_from_meta
+    from gap_rl.viz.predictor import weights_from_meta
+
+    if meta["encoder"]["inputs"] != "features":
+        return None
+    if isinstance(weights, str) and weights == "meta":
+        weights = weights_from_meta(meta["backbone"])
+    return backbone_from_meta(meta["backbone"], weights)
+
+
 def describe_encoder(policy: DiffusionPolicy) -> dict:
     """What rebuilds the policy's observation encoder: its input and each camera's pooler."""
     enc = policy.encoder
