@@ -106,8 +106,9 @@ def noisy_replay(task: str, demos: list[tuple[int, np.ndarray]], error: np.ndarr
             sigma = scale * math.sqrt(math.pi / 2) * error
             wins = 0
             for demo_seed, actions in demos:
-                # past the demo's end, hold its last action (a plan that ended just short)
-                actions = np.concatenate([actions, np.repeat(actions[-1:], 2 * execute, 0)])
+                # past the demo's end, hold still (a plan that ended just short)
+                hold = env.backend.hold_action(actions[-1])
+                actions = np.concatenate([actions, np.repeat(hold[None], 2 * execute, 0)])
                 noisy = actions.copy()
                 for t in range(len(actions)):
                     if mode == "iid" or t % execute == 0:

@@ -125,6 +125,48 @@ def test_ee_delta_task_moves_the_hand_toward_the_commanded_offset():
         env.close()
 
 
+def _tcp_travel(env, td, action, steps):
+    start = td["observation"][:3].clone()
+    for _ in range(steps):
+        td = env.step(td.set("action", torch.as_tensor(action)))["next"]
+    return td, float((td["observation"][:3] - start).norm())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ["stack_cube_ee", "lift"])
+def test_hold_action_keeps_a_delta_controlled_hand_still(task):
+    """After moving along x, the backend's hold action stops the TCP within 1 cm over 10
+    steps (robosuite's OSC coasts ~6 mm) with the gripper command kept, where repeating
+    the last (moving) action goes on moving: the padding a demo gets past its end and
+    what an expert sends past its plan."""
+    env = make_env(task, image_size=32, seed=2)
+    try:
+        dim = TASKS[task].action_dim
+        move = np.zeros(dim, dtype=np.float32)
+        move[0], move[-1] = 0.5, 1.0
+        td, _ = _tcp_travel(env, env.reset(), move, 3)
+        hold = env.backend.hold_action(move)
+        assert hold[-1] == move[-1] and hold.shape == (dim,)
+        td, still = _tcp_travel(env, td, hold, 10)
+        _, repeated = _tcp_travel(env, td, move, 10)
+        assert still < 0.01 and repeated > max(0.02, 4 * still), (still, repeated)
+        with pytest.raises(ValueError, match="hold_action expects"):
+            env.backend.hold_action(move[:-1])
+    finally:
+        env.close()
+
+
+@pytest.mark.slow
+def test_hold_action_of_an_absolute_target_is_the_target():
+    env = make_env("stack_cube", image_size=32, seed=0)
+    try:
+        target = np.linspace(-0.5, 0.5, TASKS["stack_cube"].action_dim).astype(np.float32)
+        held = env.backend.hold_action(target)
+        assert np.array_equal(held, target) and held is not target
+    finally:
+        env.close()
+
+
 def _table_brightness(task, seed=0):
     env = make_env(task, image_size=64, masks=False, seed=seed)
     try:

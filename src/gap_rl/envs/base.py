@@ -79,6 +79,12 @@ class Backend:
         against ``TaskSpec.action_dim``)."""
         return None
 
+    def hold_action(self, last_action: np.ndarray) -> np.ndarray:  # pragma: no cover - interface
+        """Our action that keeps the arm where ``last_action`` left it, with its gripper
+        command: ``last_action`` itself for absolute targets, zero arm motion for deltas.
+        (What a demo is padded with past its end, and what an expert sends past its plan.)"""
+        raise NotImplementedError
+
     def rng_snapshot(self):
         """Opaque copy of the reset randomness, so a reset can be repeated exactly."""
         return None

@@ -192,6 +192,20 @@ class ManiSkillBackend(Backend):
         a = 2.0 * (raw - self.action_low) / (self.action_high - self.action_low) - 1.0
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
+    @property
+    def control_mode(self) -> str:
+        return self.make_kwargs["control_mode"]
+
+    def hold_action(self, last_action: np.ndarray) -> np.ndarray:
+        last = np.asarray(last_action, dtype=np.float32)
+        if last.shape != (self.action_dim(),):
+            raise ValueError(f"{self.spec.name}: hold_action expects a {self.action_dim()}-D action, got shape {last.shape}")
+        if not any(word in self.control_mode for word in ("delta", "vel")):
+            return last.copy()  # an absolute target: sending it again holds the pose
+        held = self.from_sim_action(np.zeros(self.action_dim()))  # zero delta / velocity, in our [-1, 1]
+        held[-1] = last[-1]
+        return held
+
     # --------------------------------------------------------------- names
     def robot_link_names(self) -> set[str]:
         return {link.name for link in self.env.agent.robot.get_links()}

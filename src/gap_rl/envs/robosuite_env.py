@@ -194,6 +194,14 @@ class RobosuiteBackend(Backend):
         self._gate_cameras()
         self._instance_names = list(self.env.model.instances_to_ids)
 
+    def hold_action(self, last_action: np.ndarray) -> np.ndarray:
+        last = np.asarray(last_action, dtype=np.float32)
+        if last.shape != (self.spec.action_dim,):
+            raise ValueError(f"{self.spec.name}: hold_action expects a {self.spec.action_dim}-D action, got shape {last.shape}")
+        held = np.zeros_like(last)  # OSC_POSE deltas: no motion
+        held[-1] = last[-1]
+        return held
+
     # ----------------------------------------------------------------- names
     def robot_instance_names(self) -> list[str]:
         robot = self.env.robots[0]

@@ -71,7 +71,7 @@ class ManiSkillMotionPlanningExpert(Expert):
         kwargs = dict(backend.make_kwargs)
         kwargs.update(obs_mode="state", render_backend="none")
         kwargs.pop("sensor_configs", None)
-        self.control_mode = kwargs.get("control_mode", PLAN_CONTROL_MODE)
+        self.control_mode = backend.control_mode
         self.twin = self._make_twin(gym, dict(kwargs, control_mode=PLAN_CONTROL_MODE))
         # the env the plan is converted on: same control mode as the real env
         self.convert_twin = None
@@ -124,23 +124,18 @@ class ManiSkillMotionPlanningExpert(Expert):
         self.i = 0
 
     def _hold_still(self) -> np.ndarray:
-        """Our action that keeps the arm where it is: its joint positions as targets, or
-        zero motion for a delta controller, with the plan's last gripper command (open
-        when there is no plan)."""
+        """Our action that keeps the arm where it is, with the plan's last gripper command
+        (open, at the current joint positions, when there is no plan)."""
+        if self.actions:
+            return self.backend.hold_action(self.actions[-1])
         if self.control_mode == PLAN_CONTROL_MODE:
             arm = self.backend.env.agent.robot.get_qpos()[0, :7].cpu().numpy()
-            a = self.backend.from_sim_action(np.r_[arm, 1.0])
-        else:
-            a = self.backend.from_sim_action(np.zeros(self.backend.action_dim()))
-        a[-1] = self.actions[-1][-1] if self.actions else 1.0
-        return a
+            return self.backend.from_sim_action(np.r_[arm, 1.0])
+        still = self.backend.from_sim_action(np.zeros(self.backend.action_dim()))  # zero delta
+        still[-1] = 1.0
+        return still
 
     def act(self, td) -> torch.Tensor:
-        if self.i < len(self.actions):
-            a = self.actions[self.i]
-        elif self.control_mode == PLAN_CONTROL_MODE and self.actions:
-            a = self.actions[-1]  # an absolute target: holding it holds the pose
-        else:
-            a = self._hold_still()
+        a = self.actions[self.i] if self.i < len(self.actions) else self._hold_still()
         self.i += 1
         return torch.as_tensor(a, dtype=torch.float32)
