@@ -471,7 +471,7 @@ def test_ray_launcher_local_instance(tmp_path):
 
 
 SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "curve": 2, "smoke": 2,
-           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 2, "paper": 288, "square_100": 9, "loss_ablation": 21,
+           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
@@ -520,14 +520,17 @@ def test_default_afa30_is_default_afa_at_30_demos_beside_the_8_seed_runs():
         assert {**r.config, "num_demos": 15} == by_key[(r.config["method"], r.config["seed"])]
 
 
-def test_stack_cube_ee_100_is_the_ee_curve_with_100_demos():
-    ref = {r.config["method"]: r.config for r in load_grid("stack_cube_ee_curve").runs}
-    more = load_grid("stack_cube_ee_100")
-    assert more.name == "stack_cube_ee_curve"  # one results folder, one report for both demo counts
-    assert sorted(r.config["method"] for r in more.runs) == sorted(ref)
-    for r in more.runs:
-        c, base = r.config, ref[r.config["method"]]
-        assert c["num_demos"] == c["data"]["total_demos"] == 100  # its own 100-demo file
+def test_stack_cube_ee_100_is_the_ee_curve_plus_100_demo_runs():
+    curve = load_grid("stack_cube_ee_curve")
+    ref = {r.config["method"]: r.config for r in curve.runs}
+    both = load_grid("stack_cube_ee_100")
+    assert both.name == curve.name  # one results folder, one report for both demo counts
+    assert {r.id for r in curve.runs} < {r.id for r in both.runs}
+    more = [r.config for r in both.runs if r.config["num_demos"] == 100]
+    assert sorted(c["method"] for c in more) == sorted(ref)
+    for c in more:
+        base = ref[c["method"]]
+        assert c["data"]["total_demos"] == 100  # its own 100-demo file
         assert {**c, "num_demos": 30, "data": base["data"]} == base
 
 
