@@ -5,7 +5,9 @@ Two measurements on a task's scripted demos (an HDF5 demo file of ``gap_rl.colle
 * ``teacher-forced``: a trained policy (``--policy``) replans every ``--execute`` steps of a
   demo while the env is driven by the demo's own actions, so every observation window is
   one the policy was trained on; it prints the mean absolute difference between the
-  executed part of each chunk and the demo's actions, per action dimension.
+  executed part of each chunk and the demo's actions, per action dimension. With
+  ``--teacher-first K`` past the policy's own demos (or a file of other demos) the
+  windows are ones it never saw: its error on new scenes before any compounding.
 * ``noisy-replay``: the demos' actions replayed open loop with Gaussian noise added to
   the arm dimensions (not the gripper), either fresh at every step (``iid``) or held for
   each ``--execute``-step chunk (``chunk``: what one wrong chunk does), with standard
@@ -130,8 +132,11 @@ def main(argv=None) -> int:
     p.add_argument("--demos", required=True, type=Path, help="HDF5 demo file of the task")
     p.add_argument("--policy", type=Path, help="trained policy folder (for the teacher-forced error)")
     p.add_argument("--error", type=float, nargs="+", help="arm-dimension errors to use instead of --policy's")
-    p.add_argument("--teacher-demos", type=int, default=2, help="demos for the teacher-forced error (first N)")
-    p.add_argument("--replay-demos", type=int, default=12, help="demos replayed per noise setting (first N)")
+    p.add_argument("--teacher-demos", type=int, default=2, help="demos for the teacher-forced error")
+    p.add_argument("--teacher-first", type=int, default=0,
+                   help="index of the first of them in the file (past the policy's own demos: held-out windows)")
+    p.add_argument("--replay-demos", type=int, default=12,
+                   help="demos replayed per noise setting (first N; 0: no replay)")
     p.add_argument("--scales", type=float, nargs="+", default=[1, 2, 4], help="noise scales for the chunk noise")
     p.add_argument("--execute", type=int, default=8, help="actions run per chunk")
     p.add_argument("--image-size", type=int, default=84)
@@ -144,11 +149,14 @@ def main(argv=None) -> int:
         p.error(f"--demos: no file {args.demos}")
 
     start = time.perf_counter()
-    demos = _read_demos(args.demos, max(args.replay_demos, args.teacher_demos if args.policy else 0))
+    if min(args.teacher_demos, args.teacher_first, args.replay_demos) < 0:
+        p.error("--teacher-demos, --teacher-first and --replay-demos must be >= 0")
+    teacher = slice(args.teacher_first, args.teacher_first + args.teacher_demos)
+    demos = _read_demos(args.demos, max(args.replay_demos, teacher.stop if args.policy else 0))
     result = {"task": args.task, "demos_file": str(args.demos), "execute": args.execute, "seed": args.seed}
     if args.policy is not None:
-        print(f"teacher-forced error of {args.policy} on demos 0..{args.teacher_demos - 1}", flush=True)
-        tf = teacher_forced_error(args.task, args.policy, demos[:args.teacher_demos], args.execute, args.image_size)
+        print(f"teacher-forced error of {args.policy} on demos {teacher.start}..{teacher.stop - 1}", flush=True)
+        tf = teacher_forced_error(args.task, args.policy, demos[teacher], args.execute, args.image_size)
         print(f"  mean |chunk - demo| per action dim: {tf['mean_abs_error']}", flush=True)
         result.update(policy=str(args.policy), teacher_forced=tf)
     from gap_rl.envs import TASKS
@@ -158,10 +166,12 @@ def main(argv=None) -> int:
     if error.shape != (arm_dims,):
         p.error(f"--error: expected {arm_dims} arm-dimension values for {args.task}, got {error.size}")
     settings = [("none", 0.0), ("iid", 1.0)] + [("chunk", float(s)) for s in args.scales]
-    print(f"noisy replay of demos 0..{args.replay_demos - 1}", flush=True)
     result["arm_error"] = error.tolist()
-    result["noisy_replay"] = noisy_replay(args.task, demos[:args.replay_demos], error, settings, args.execute,
-                                          args.seed)
+    result["noisy_replay"] = []
+    if args.replay_demos:
+        print(f"noisy replay of demos 0..{args.replay_demos - 1}", flush=True)
+        result["noisy_replay"] = noisy_replay(args.task, demos[:args.replay_demos], error, settings, args.execute,
+                                              args.seed)
     result["seconds"] = round(time.perf_counter() - start, 1)
     if args.out:
         from gap_rl.atomic import atomic_write_json
