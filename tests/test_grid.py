@@ -471,7 +471,7 @@ def test_ray_launcher_local_instance(tmp_path):
 
 
 SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "curve": 2, "smoke": 2,
-           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "paper": 288, "square_100": 9, "loss_ablation": 21,
+           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
@@ -538,6 +538,8 @@ def test_stack_cube_ee_100_is_the_ee_curve_plus_100_demo_runs():
     ("stack_cube", "default", {"task": "can"}),
     ("stack_cube_curve", "curve", {"task": "can"}),
     ("stack_cube_ee_curve", "curve", {"task": "can"}),
+    ("stack_cube_ee_128", "stack_cube_ee_100",
+     {"backbone_kwargs": {"input_size": 168, "out_stride": 16}, "data": {"image_size": 84, "total_demos": 100}}),
 ])
 def test_grid_differs_from_its_reference_only_in(grid, reference, moved):
     """Each run is a reference run with only ``moved`` changed (set back here to find it)."""
