@@ -196,8 +196,8 @@ class RobosuiteBackend(Backend):
 
     def hold_action(self, last_action: np.ndarray) -> np.ndarray:
         last = np.asarray(last_action, dtype=np.float32)
-        if last.shape != (self.spec.action_dim,):
-            raise ValueError(f"{self.spec.name}: hold_action expects a {self.spec.action_dim}-D action, got shape {last.shape}")
+        if last.shape != (self.action_dim(),):
+            raise ValueError(f"{self.spec.name}: hold_action expects a {self.action_dim()}-D action, got shape {last.shape}")
         held = np.zeros_like(last)  # OSC_POSE deltas: no motion
         held[-1] = last[-1]
         return held
