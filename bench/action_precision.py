@@ -70,13 +70,14 @@ def _env_steps(env, td, actions):
 
 
 def teacher_forced_error(task: str, policy_dir: Path, demos: list[tuple[int, np.ndarray]], execute: int,
-                         image_size: int) -> dict:
+                         image_size: int | None) -> dict:
     from gap_rl.envs import make_env
     from gap_rl.loops.evaluate import policy_env
     from gap_rl.policy.actor import DiffusionChunkActor
-    from gap_rl.policy.io import frozen_backbone, load_policy
+    from gap_rl.policy.io import frozen_backbone, image_size_for, load_policy
 
     policy, meta = load_policy(policy_dir)
+    image_size = image_size_for(meta, image_size)
     backbone = frozen_backbone(meta)
     actor = DiffusionChunkActor(policy, num_inference_steps=10, seed=0)
     errors = []
@@ -139,7 +140,8 @@ def main(argv=None) -> int:
                    help="demos replayed per noise setting (first N; 0: no replay)")
     p.add_argument("--scales", type=float, nargs="+", default=[1, 2, 4], help="noise scales for the chunk noise")
     p.add_argument("--execute", type=int, default=8, help="actions run per chunk")
-    p.add_argument("--image-size", type=int, default=84)
+    p.add_argument("--image-size", type=int, default=None,
+                   help="frames for the teacher-forced error (default: the size the policy trained at)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, help="write the result JSON here")
     args = p.parse_args(argv)

@@ -41,11 +41,12 @@ def test_pretrain_train_evaluate_commands(tmp_path):
                            "--down-dims", "16", "32", *cache]) == 0
     policy, meta = load_policy(tmp_path / "pol" / "policy")
     assert meta["method"] == "gap" and meta["backbone"]["kwargs"] == {"input_size": 32, "stages": 1}
+    assert meta["image_size"] == 32  # read off the demo file's frames
     assert policy.action_normalizer.fitted
 
     out = tmp_path / "eval.json"
     assert evaluate_cli.main(["--policy", str(tmp_path / "pol" / "policy"), "--task", "lift", "--episodes", "1",
-                              "--max-episode-steps", "10", "--image-size", "32", "--inference-steps", "2",
+                              "--max-episode-steps", "10", "--inference-steps", "2",  # frames: the policy's 32 px
                               "--out", str(out), "--videos", str(tmp_path / "videos"), "--num-videos", "1"]) == 0
     result = json.loads(out.read_text())
     assert result["episodes"] == 1 and result["episode_lengths"] == [10]
@@ -135,3 +136,20 @@ def test_collect_says_it_runs_no_model(capsys):
         collect.main(["--help"])
     help_text = " ".join(capsys.readouterr().out.split())
     assert "no model runs here and there is no --device" in help_text
+
+
+def test_image_size_for_a_saved_policy(capsys):
+    from gap_rl.config import DataConfig
+    from gap_rl.policy.io import image_size_for
+
+    assert image_size_for({"image_size": 128}, None) == 128
+    assert image_size_for({}, None) == DataConfig().image_size  # saved before the size was recorded
+    assert image_size_for({"image_size": 128}, 128) == 128 and capsys.readouterr().err == ""
+    assert image_size_for({"image_size": 128}, 84) == 84
+    assert "trained on 128 px frames; running it at 84 px" in capsys.readouterr().err
+
+
+def test_dataset_info_reads_the_frame_size(tmp_path):
+    from gap_rl.data import dataset_info
+
+    assert dataset_info(write_demos(tmp_path / "d.hdf5", n=1, length=4))["image_size"] == 32

@@ -266,7 +266,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     trained = summary["ema_policy"]
     save_policy(run_dir / "policy", trained, policy_meta(
         cfg["method"], CAMERAS, channels, episodes, cfg["adapter"], cfg["policy"], backbone_meta(bb_cfg, reference),
-        task=cfg["task"], num_demos=cfg["num_demos"], seed=cfg["seed"]))
+        task=cfg["task"], num_demos=cfg["num_demos"], seed=cfg["seed"], image_size=cfg["data"]["image_size"]))
     if "before_finetune" in keypoints:
         keypoints["after_finetune"] = keypoint_quality(trained.encoder.poolers, episodes[-1:], CAMERAS, entities)
 

@@ -33,7 +33,8 @@ def main(argv=None) -> int:
     p.add_argument("--task", required=True)
     p.add_argument("--episodes", type=int, default=EVAL.episodes)
     p.add_argument("--seed", type=int, default=EVAL.seed, help="episode i runs with seed + i")
-    p.add_argument("--image-size", type=int, default=DATA.image_size)
+    p.add_argument("--image-size", type=int, default=None,
+                   help=f"frame size (default: the one the policy trained at, else {DATA.image_size})")
     p.add_argument("--max-episode-steps", type=int, default=EVAL.max_episode_steps)
     p.add_argument("--inference-steps", type=int, default=EVAL.num_inference_steps, help="DDIM steps per action chunk")
     p.add_argument("--execute", type=int, default=POLICY.execute, help="actions run per chunk before replanning")
@@ -54,7 +55,7 @@ def main(argv=None) -> int:
     from gap_rl.atomic import atomic_write_json
     from gap_rl.envs import make_env
     from gap_rl.loops.evaluate import evaluate_policy
-    from gap_rl.policy.io import frozen_backbone, load_policy
+    from gap_rl.policy.io import frozen_backbone, image_size_for, load_policy
 
     policy, meta = load_policy(args.policy)
     backbone = frozen_backbone(meta, args.weights)
@@ -78,7 +79,7 @@ def main(argv=None) -> int:
         p.error(f"--num-envs must be >= 1, got {args.num_envs}")
     # built with a seed: robosuite draws some of the scene (Lift's cube size) when it builds the
     # model, so envs built without one differ from each other (and from run to run)
-    env_factory = functools.partial(make_env, args.task, image_size=args.image_size,
+    env_factory = functools.partial(make_env, args.task, image_size=image_size_for(meta, args.image_size),
                                     max_episode_steps=args.max_episode_steps, seed=args.seed)
     result = evaluate_policy(env_factory, policy, backbone, EvalConfig(
         episodes=args.episodes, seed=args.seed, max_episode_steps=args.max_episode_steps,

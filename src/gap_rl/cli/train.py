@@ -53,6 +53,7 @@ def main(argv=None) -> int:
     from gap_rl.methods import build_policy, trainable_parameters
     from gap_rl.models.adapters.io import load_adapters
     from gap_rl.models.backbones.factory import backbone_meta
+    from gap_rl.data import dataset_info
     from gap_rl.policy.io import policy_meta, save_policy
 
     device = resolve_device(args.device)
@@ -84,7 +85,7 @@ def main(argv=None) -> int:
     trained = summary["ema_policy"]
     save_policy(f"{args.out}/policy", trained, policy_meta(
         args.method, CAMERAS, channels, episodes, adapter_cfg, policy_cfg, backbone_meta(bb_cfg, reference),
-        num_demos=args.num_demos, seed=args.seed, data=str(args.data)))
+        num_demos=args.num_demos, seed=args.seed, data=str(args.data), image_size=dataset_info(args.data)["image_size"]))
     print(json.dumps({"policy": f"{args.out}/policy", "params": trainable_parameters(policy),
                       "backbone_pretrained": reference.provenance["pretrained"],
                       "last": summary["fit"]["last"], **device_record(device, bb_cfg.get("autocast"))}, indent=1))

@@ -63,7 +63,8 @@ def list_demos(path: str | Path, filter_key: str | None = None) -> list[str]:
 
 def dataset_info(path: str | Path, camera_map: Mapping[str, str] | None = None) -> dict[str, Any]:
     """File-level facts: ``env_args``, ``total``, ``demos``, ``cameras`` (ours -> file),
-    ``mask_entities`` ({our cam: [names]}) and ``lengths``."""
+    ``mask_entities`` ({our cam: [names]}), ``lengths`` and ``image_size`` (the side of
+    the first camera's square frames; None without cameras or for non-square frames)."""
     camera_map = dict(DEFAULT_CAMERA_MAP if camera_map is None else camera_map)
     with open_h5(path, "r") as f:
         names = _complete_demo_names(f, path)
@@ -76,12 +77,16 @@ def dataset_info(path: str | Path, camera_map: Mapping[str, str] | None = None) 
             "lengths": [demo_len(data[n]) for n in names],
             "cameras": {},
             "mask_entities": {},
+            "image_size": None,
         }
         if names:
             obs = data[names[0]].get("obs")
             if obs is not None:
                 cams = _cameras_in(obs, camera_map)
                 info["cameras"] = cams
+                if cams:
+                    shape = obs[f"{next(iter(cams.values()))}_image"].shape  # [T, H, W, 3]
+                    info["image_size"] = int(shape[1]) if shape[1] == shape[2] else None
                 for cam, simcam in cams.items():
                     mk = f"{simcam}_masks"
                     if mk in obs and "entities" in obs[mk].attrs:

@@ -32,6 +32,22 @@ def policy_meta(method: str, cameras, channels: int, episodes, adapter_cfg: dict
             "adapter": dict(adapter_cfg), "policy": dict(policy_cfg), "backbone": backbone, **extra}
 
 
+def image_size_for(meta: dict, requested: int | None) -> int:
+    """The frame size to run a saved policy at: ``requested`` when given (a warning when it
+    differs from the size the policy trained at), else the recorded one, else the run
+    config's default (policies saved before the size was recorded)."""
+    import sys
+
+    from gap_rl.config import DataConfig
+
+    trained = meta.get("image_size")
+    if requested is None:
+        return int(trained) if trained is not None else DataConfig().image_size
+    if trained is not None and int(requested) != int(trained):
+        print(f"warning: the policy trained on {trained} px frames; running it at {requested} px", file=sys.stderr)
+    return int(requested)
+
+
 def save_policy(folder: str | Path, policy: DiffusionPolicy, meta: dict) -> Path:
     missing = [k for k in REQUIRED if k not in meta]
     if missing:
