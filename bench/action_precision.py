@@ -92,7 +92,8 @@ def teacher_forced_error(task: str, policy_dir: Path, demos: list[tuple[int, np.
                 td, _ = _env_steps(env, td, actions[t:t + execute])
         finally:
             env.close()
-    return {"demo_seeds": [seed for seed, _ in demos], "replans": len(errors),
+    return {"demo_seeds": [seed for seed, _ in demos], "replans": len(errors), "image_size": image_size,
+            "backbone_provenance": backbone.provenance if backbone is not None else meta["backbone"],
             "mean_abs_error": [round(float(e), 5) for e in np.mean(errors, 0)]}
 
 

@@ -85,6 +85,14 @@ class Backend:
         (What a demo is padded with past its end, and what an expert sends past its plan.)"""
         raise NotImplementedError
 
+    def _checked_action(self, action: np.ndarray) -> np.ndarray:
+        """``action`` as float32, or a ValueError naming the task when its shape is not
+        ``[action_dim]``."""
+        a = np.asarray(action, dtype=np.float32)
+        if a.shape != (self.action_dim(),):
+            raise ValueError(f"{self.spec.name}: hold_action expects a {self.action_dim()}-D action, got shape {a.shape}")
+        return a
+
     def rng_snapshot(self):
         """Opaque copy of the reset randomness, so a reset can be repeated exactly."""
         return None

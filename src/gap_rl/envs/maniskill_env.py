@@ -197,9 +197,7 @@ class ManiSkillBackend(Backend):
         return self.make_kwargs["control_mode"]
 
     def hold_action(self, last_action: np.ndarray) -> np.ndarray:
-        last = np.asarray(last_action, dtype=np.float32)
-        if last.shape != (self.action_dim(),):
-            raise ValueError(f"{self.spec.name}: hold_action expects a {self.action_dim()}-D action, got shape {last.shape}")
+        last = self._checked_action(last_action)
         if not any(word in self.control_mode for word in ("delta", "vel")):
             return last.copy()  # an absolute target: sending it again holds the pose
         held = self.from_sim_action(np.zeros(self.action_dim()))  # zero delta / velocity, in our [-1, 1]

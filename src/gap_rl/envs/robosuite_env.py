@@ -195,9 +195,7 @@ class RobosuiteBackend(Backend):
         self._instance_names = list(self.env.model.instances_to_ids)
 
     def hold_action(self, last_action: np.ndarray) -> np.ndarray:
-        last = np.asarray(last_action, dtype=np.float32)
-        if last.shape != (self.action_dim(),):
-            raise ValueError(f"{self.spec.name}: hold_action expects a {self.action_dim()}-D action, got shape {last.shape}")
+        last = self._checked_action(last_action)
         held = np.zeros_like(last)  # OSC_POSE deltas: no motion
         held[-1] = last[-1]
         return held

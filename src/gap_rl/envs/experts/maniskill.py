@@ -71,11 +71,10 @@ class ManiSkillMotionPlanningExpert(Expert):
         kwargs = dict(backend.make_kwargs)
         kwargs.update(obs_mode="state", render_backend="none")
         kwargs.pop("sensor_configs", None)
-        self.control_mode = backend.control_mode
         self.twin = self._make_twin(gym, dict(kwargs, control_mode=PLAN_CONTROL_MODE))
         # the env the plan is converted on: same control mode as the real env
         self.convert_twin = None
-        if self.control_mode != PLAN_CONTROL_MODE:
+        if self.backend.control_mode != PLAN_CONTROL_MODE:
             self.convert_twin = self._make_twin(gym, kwargs)
         self.actions: list[np.ndarray] = []
         self.planned_success = False
@@ -102,7 +101,7 @@ class ManiSkillMotionPlanningExpert(Expert):
         self._sync(self.twin)
         self._sync(self.convert_twin)
         rec = _PlanRecorder(self.convert_twin)
-        info = from_pd_joint_pos(self.control_mode, np.asarray(plan), self.twin.unwrapped, rec)
+        info = from_pd_joint_pos(self.backend.control_mode, np.asarray(plan), self.twin.unwrapped, rec)
         return rec.actions, info
 
     def reset(self, td):
@@ -128,12 +127,10 @@ class ManiSkillMotionPlanningExpert(Expert):
         (open, at the current joint positions, when there is no plan)."""
         if self.actions:
             return self.backend.hold_action(self.actions[-1])
-        if self.control_mode == PLAN_CONTROL_MODE:
+        if self.backend.control_mode == PLAN_CONTROL_MODE:
             arm = self.backend.env.agent.robot.get_qpos()[0, :7].cpu().numpy()
             return self.backend.from_sim_action(np.r_[arm, 1.0])
-        still = self.backend.from_sim_action(np.zeros(self.backend.action_dim()))  # zero delta
-        still[-1] = 1.0
-        return still
+        return self.backend.hold_action(np.ones(self.backend.action_dim(), dtype=np.float32))  # gripper open
 
     def act(self, td) -> torch.Tensor:
         a = self.actions[self.i] if self.i < len(self.actions) else self._hold_still()
