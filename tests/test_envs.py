@@ -125,6 +125,26 @@ def test_ee_delta_task_moves_the_hand_toward_the_commanded_offset():
         env.close()
 
 
+@pytest.mark.slow
+def test_camera_fov_zooms_that_camera_only():
+    """``stack_cube_ee_zoom`` narrows the agent view's field of view (90 deg -> 0.8 rad):
+    at the same seed each cube covers several times the pixels; the wrist camera's
+    frames are the same as the stock task's."""
+    frames = {}
+    for task in ("stack_cube_ee", "stack_cube_ee_zoom"):
+        env = make_env(task, image_size=64, masks=True, seed=3)
+        try:
+            frames[task] = env.reset()
+        finally:
+            env.close()
+    stock, zoom = frames["stack_cube_ee"], frames["stack_cube_ee_zoom"]
+    cube_pixels = {t: td["agentview", "masks"][1:].flatten(1).sum(1).float() for t, td in frames.items()}
+    assert (cube_pixels["stack_cube_ee"] > 0).all()
+    assert (cube_pixels["stack_cube_ee_zoom"] > 3 * cube_pixels["stack_cube_ee"]).all(), cube_pixels
+    assert torch.equal(stock["wrist", "pixels"], zoom["wrist", "pixels"])
+    assert not torch.equal(stock["agentview", "pixels"], zoom["agentview", "pixels"])
+
+
 def _tcp_travel(env, td, action, steps):
     start = td["observation"][:3].clone()
     for _ in range(steps):

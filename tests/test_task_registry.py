@@ -106,6 +106,7 @@ def test_duplicate_name_is_refused_unless_overwrite(registry):
         ({"name": "has space"}, "name", "letters, digits"),
         ({"sim_kwargs": ["robots"]}, "sim_kwargs", "mapping"),
         ({"proprio": "joints"}, "proprio", r"unknown proprio layout 'joints'; known: \['ee', 'ee_joints'\]"),
+        ({"camera_fov": {"agentview": 0.8}}, "camera_fov", "only ManiSkill cameras"),
     ],
 )
 def test_malformed_spec_is_refused_naming_the_field(registry, change, field, message):
@@ -113,6 +114,24 @@ def test_malformed_spec_is_refused_naming_the_field(registry, change, field, mes
         register_task(variant(**change))
     assert ei.value.field == field and f"field {field!r}" in str(ei.value)
     assert set(TASKS) == set(SHIPPED_TASKS)
+
+
+@pytest.mark.parametrize(
+    "fov,field,message",
+    [
+        ({"top": 0.8}, "camera_fov['top']", r"not one of the task's cameras \['agentview', 'wrist'\]"),
+        ({"agentview": 4.0}, "camera_fov['agentview']", r"radians in \(0, pi\), got 4.0"),
+        ({"agentview": "wide"}, "camera_fov['agentview']", "radians"),
+        ([0.8], "camera_fov", "must map camera names"),
+    ],
+)
+def test_malformed_camera_fov_is_refused_naming_the_camera(registry, fov, field, message):
+    spec = dataclasses.replace(SHIPPED_TASKS["stack_cube_ee"], name="zoomed", camera_fov=fov)
+    with pytest.raises(TaskSpecError, match=message) as ei:
+        register_task(spec)
+    assert ei.value.field == field
+    stored = register_task(dataclasses.replace(spec, camera_fov={"agentview": 1}))
+    assert stored.camera_fov == {"agentview": 1.0} and isinstance(stored.camera_fov["agentview"], float)
 
 
 def test_spec_as_a_mapping(registry):

@@ -165,7 +165,10 @@ class ManiSkillBackend(Backend):
             sim_backend="cpu",
             render_backend=render_backend,
             reward_mode="sparse",
-            sensor_configs=dict(width=image_size, height=image_size),
+            sensor_configs=dict(
+                width=image_size, height=image_size,
+                **{spec.cameras[cam]: {"fov": fov} for cam, fov in spec.camera_fov.items()},
+            ),
         )
         kwargs.update(dict(spec.sim_kwargs))
         kwargs.update(make_kwargs)

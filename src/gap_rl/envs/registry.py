@@ -23,6 +23,7 @@ the task's simulator id (robosuite ``Lift``, ``PickPlaceCan``, ``NutAssemblySqua
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 from types import MappingProxyType
 from typing import Any, Callable, Mapping
@@ -144,6 +145,21 @@ def _table_color(task, value):
     return rgba
 
 
+def _camera_fov(task, value, simulator: str, cameras: Mapping[str, str]) -> Mapping[str, float]:
+    if not isinstance(value, Mapping):
+        raise TaskSpecError(task, "camera_fov", f"must map camera names to radians, got {value!r}")
+    if value and simulator != "maniskill":
+        raise TaskSpecError(task, "camera_fov", f"only ManiSkill cameras take a field of view here, not {simulator}'s")
+    checked = {}
+    for camera, fov in value.items():
+        if camera not in cameras:
+            raise TaskSpecError(task, f"camera_fov[{camera!r}]", f"not one of the task's cameras {list(cameras)}")
+        if isinstance(fov, bool) or not isinstance(fov, (int, float)) or not 0.0 < float(fov) < math.pi:
+            raise TaskSpecError(task, f"camera_fov[{camera!r}]", f"must be radians in (0, pi), got {fov!r}")
+        checked[camera] = float(fov)
+    return MappingProxyType(checked)
+
+
 def task_spec(spec: TaskSpec | Mapping[str, Any]) -> TaskSpec:
     """Check ``spec`` and return it as a frozen :class:`TaskSpec` (mappings read-only,
     sequences tuples). A mapping gives the fields by name (as a YAML config would).
@@ -188,6 +204,8 @@ def task_spec(spec: TaskSpec | Mapping[str, Any]) -> TaskSpec:
         if not isinstance(kwargs, Mapping) or not all(isinstance(k, str) for k in kwargs):
             raise TaskSpecError(name, "sim_kwargs", f"must be a mapping of keyword arguments, got {kwargs!r}")
         fields["sim_kwargs"] = MappingProxyType(dict(kwargs))
+    if "camera_fov" in fields:
+        fields["camera_fov"] = _camera_fov(name, fields["camera_fov"], fields["simulator"], fields["cameras"])
     return TaskSpec(**fields)
 
 

@@ -50,6 +50,9 @@ class TaskSpec:
         table_color: RGBA for the table top, or ``None`` for the simulator's default.
         sim_kwargs: extra keyword arguments for the simulator constructor
             (``robosuite.make`` / ``gym.make``), e.g. ``{"robots": "IIWA"}``.
+        camera_fov: our camera name -> vertical field of view in radians, replacing the
+            simulator's for that camera (ManiSkill only); the camera keeps its pose, so a
+            narrower field of view zooms in on what it looks at.
 
     A variant of a task is ``dataclasses.replace(TASKS["lift"], name=..., ...)``;
     :func:`gap_rl.envs.register_task` checks a spec before it enters the registry.
@@ -67,6 +70,7 @@ class TaskSpec:
     proprio: str = "ee"
     table_color: tuple[float, float, float, float] | None = None
     sim_kwargs: Mapping[str, object] = field(default_factory=lambda: _frozen({}))
+    camera_fov: Mapping[str, float] = field(default_factory=lambda: _frozen({}))
 
     @property
     def num_entities(self) -> int:
@@ -133,6 +137,12 @@ SHIPPED_TASKS: Mapping[str, TaskSpec] = _frozen(
             _ms(
                 "stack_cube_ee", "StackCube-v1", ["cubeA", "cubeB"], 250, action_dim=7,
                 sim_kwargs=_frozen({"control_mode": "pd_ee_delta_pose"}),
+            ),
+            # stack_cube_ee with the agent-view camera zoomed in (90 deg -> 0.8 rad field of
+            # view, same pose): the cubes ~2.3x wider in the frame
+            _ms(
+                "stack_cube_ee_zoom", "StackCube-v1", ["cubeA", "cubeB"], 250, action_dim=7,
+                sim_kwargs=_frozen({"control_mode": "pd_ee_delta_pose"}), camera_fov=_frozen({"agentview": 0.8}),
             ),
             _ms("pick_cube", "PickCube-v1", ["cube"], 200),
             _ms("place_sphere", "PlaceSphere-v1", ["sphere", "bin"], 250),

@@ -1,0 +1,227 @@
+"""How precisely can the keypoint adapter read where the objects are, from one camera?
+
+A policy that must pick up and place an object needs its placement from the image. This
+bench asks that question without a policy: it resets a ManiSkill task at ``--train``
+seeds and at ``--test`` other seeds, encodes one camera's first frame with the frozen
+backbone, and trains the spatial adapter (from scratch, as the ``ss`` arm does) with a
+small MLP head to regress each entity's world x/y. It prints the mean absolute error on
+the held-out scenes, in cm, next to the error of always guessing the training mean.
+
+Views are compared with ``--view NAME:TASK:IMAGE_SIZE:INPUT_SIZE`` (repeatable); a task
+with ``camera_fov`` (``stack_cube_ee_zoom``) shows what zooming the camera in buys, a
+larger image size what resolution buys. Example (docs/results/stack_cube/)::
+
+    python bench/placement_probe.py --camera agentview --camera wrist \\
+        --view stock84:stack_cube_ee:84:168 --view zoom84:stack_cube_ee_zoom:84:168 \\
+        --out docs/results/stack_cube/placement_probe.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+
+@dataclass(frozen=True)
+class View:
+    name: str
+    task: str
+    image_size: int
+    input_size: int
+
+    @classmethod
+    def parse(cls, text: str) -> "View":
+        parts = text.split(":")
+        if len(parts) != 4:
+            raise argparse.ArgumentTypeError(f"--view {text!r}: expected NAME:TASK:IMAGE_SIZE:INPUT_SIZE")
+        try:
+            return cls(parts[0], parts[1], int(parts[2]), int(parts[3]))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"--view {text!r}: IMAGE_SIZE and INPUT_SIZE must be ints") from None
+
+
+def entity_positions(env) -> np.ndarray:
+    """World x/y of each non-robot entity of the task, ``[E, 2]`` (ManiSkill actors)."""
+    backend = env.backend
+    actors = backend.env.scene.actors
+    out = []
+    for entity in backend.spec.entities[1:]:
+        names = backend.spec.entity_sources[entity]
+        missing = [n for n in names if n not in actors]
+        if missing:
+            raise KeyError(f"{backend.spec.name}: entity {entity!r} sources {missing} are not scene actors "
+                           f"(known: {sorted(actors)})")
+        out.append(np.mean([actors[n].pose.p[0, :2].cpu().numpy() for n in names], axis=0))
+    return np.stack(out).astype(np.float32)
+
+
+def scenes(task: str, image_size: int, seeds: list[int], cameras: list[str]):
+    """First frames ``{camera: uint8 [N, H, W, 3]}`` and positions ``[N, E, 2]`` at ``seeds``."""
+    from tqdm import tqdm
+
+    from gap_rl.envs import TASKS, make_env
+
+    if TASKS[task].simulator != "maniskill":
+        raise ValueError(f"--view task {task!r}: the probe reads ManiSkill actor poses; {TASKS[task].simulator} tasks are not supported")
+    env = make_env(task, image_size=image_size)
+    images = {c: [] for c in cameras}
+    positions = []
+    try:
+        for seed in tqdm(seeds, desc=f"{task}@{image_size}px scenes", leave=False):
+            env.set_seed(seed)
+            td = env.reset()
+            for c in cameras:
+                images[c].append(td[c, "pixels"].numpy())
+            positions.append(entity_positions(env))
+    finally:
+        env.close()
+    return {c: np.stack(v) for c, v in images.items()}, np.stack(positions)
+
+
+def encode(images: np.ndarray, input_size: int, weights: str) -> tuple[torch.Tensor, dict]:
+    from gap_rl.models.backbones import build_backbone
+    from gap_rl.models.backbones.base import images_from_pixels
+
+    net = build_backbone("efficientnet_lite0", weights=weights, input_size=input_size, out_stride=16)
+    net.eval()
+    pixels = images_from_pixels(torch.from_numpy(images), where="probe frames")
+    with torch.no_grad():
+        feats = torch.cat([net(chunk) for chunk in pixels.split(64)])
+    return feats, dict(net.provenance)
+
+
+class PlacementHead(nn.Module):
+    """The ``ss`` arm's adapter (fresh) and an MLP from its keypoints to entity x/y."""
+
+    def __init__(self, channels: int, num_entities: int, adapter: nn.Module | None = None,
+                 num_keypoints: int = 16, hidden: int = 256):
+        super().__init__()
+        from gap_rl.models.adapters.keypoint_adapter import KeypointAdapter
+
+        self.adapter = adapter or KeypointAdapter(channels, num_keypoints=num_keypoints, hidden_channels=hidden)
+        k = self.adapter.num_keypoints
+        self.head = nn.Sequential(nn.Linear(2 * k, 256), nn.ReLU(), nn.Linear(256, 2 * num_entities))
+
+    def forward(self, feats: torch.Tensor) -> torch.Tensor:
+        return self.head(self.adapter(feats).flatten(1))
+
+
+def load_init(path: Path, camera: str, input_size: int) -> nn.Module:
+    """``camera``'s adapter from a saved adapter folder (``gap-pretrain``'s ``<out>/adapter``)."""
+    from gap_rl.models.adapters.io import load_adapters
+
+    adapters, meta = load_adapters(path)
+    if camera not in adapters:
+        raise KeyError(f"{path}: no adapter for camera {camera!r} (it has {sorted(adapters)})")
+    saved = (meta.get("backbone") or {}).get("kwargs", {}).get("input_size")
+    if saved is not None and saved != input_size:
+        raise ValueError(f"{path}: adapter trained on features of {saved} px backbone input, the view uses {input_size}")
+    return adapters[camera]
+
+
+def fit_probe(train_x, train_y, test_x, test_y, *, steps: int, seed: int, batch: int = 64,
+              init: nn.Module | None = None) -> dict:
+    """Held-out mean absolute error per entity and axis, in cm (targets standardised).
+    ``init``: the adapter to start from (a copy is trained), else a fresh one."""
+    torch.manual_seed(seed)
+    flat_train = train_y.reshape(len(train_y), -1)
+    mean, std = flat_train.mean(0), flat_train.std(0).clamp_min(1e-6)
+    model = PlacementHead(train_x.shape[1], train_y.shape[1], adapter=copy.deepcopy(init))
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
+    gen = torch.Generator().manual_seed(seed)
+    for _ in range(steps):
+        idx = torch.randint(len(train_x), (batch,), generator=gen)
+        loss = nn.functional.mse_loss(model(train_x[idx]), (flat_train[idx] - mean) / std)
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"probe loss is {loss.item()} (seed {seed})")
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+    model.eval()
+
+    def error(x, y):
+        with torch.no_grad():
+            pred = model(x) * std + mean
+        return (pred - y.reshape(len(y), -1)).abs().mean(0).reshape(y.shape[1:]) * 100.0
+
+    guess = (mean - test_y.reshape(len(test_y), -1)).abs().mean(0).reshape(test_y.shape[1:]) * 100.0
+    return {"test_cm": error(test_x, test_y).tolist(), "train_cm": error(train_x, train_y).tolist(),
+            "mean_guess_cm": guess.tolist()}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--view", type=View.parse, action="append", required=True,
+                    help="NAME:TASK:IMAGE_SIZE:INPUT_SIZE (repeatable)")
+    ap.add_argument("--camera", action="append", default=None, help="camera(s) to probe (default: agentview)")
+    ap.add_argument("--train", type=int, default=200, help="training scenes (seeds 0..train-1)")
+    ap.add_argument("--test", type=int, default=100, help="held-out scenes (seeds 100000..)")
+    ap.add_argument("--steps", type=int, default=1500)
+    ap.add_argument("--probe-seeds", type=int, default=2, help="probe trainings per view and camera")
+    ap.add_argument("--weights", default="pretrained", help="'pretrained', a checkpoint path, or 'random'")
+    ap.add_argument("--init", action="append", default=[], metavar="NAME=ADAPTER_DIR",
+                    help="also probe starting from this saved adapter (repeatable); a fresh one is always probed")
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args(argv)
+    cameras = args.camera or ["agentview"]
+    weights = None if args.weights == "random" else args.weights
+    inits = {"scratch": None}
+    for item in args.init:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not Path(path).is_dir():
+            raise SystemExit(f"--init {item!r}: expected NAME=ADAPTER_DIR with an existing folder")
+        inits[name] = Path(path)
+    train_seeds = list(range(args.train))
+    test_seeds = list(range(100000, 100000 + args.test))
+
+    from gap_rl.atomic import atomic_write_json
+    from gap_rl.envs import TASKS
+
+    results, provenance = [], None
+    for view in args.view:
+        if view.task not in TASKS:
+            raise SystemExit(f"--view {view.name}: unknown task {view.task!r}")
+        start = time.time()
+        train_img, train_pos = scenes(view.task, view.image_size, train_seeds, cameras)
+        test_img, test_pos = scenes(view.task, view.image_size, test_seeds, cameras)
+        for cam in cameras:
+            train_x, provenance = encode(train_img[cam], view.input_size, weights)
+            test_x, _ = encode(test_img[cam], view.input_size, weights)
+            for init_name, init_path in inits.items():
+                init = None if init_path is None else load_init(init_path, cam, view.input_size)
+                runs = [fit_probe(train_x, torch.from_numpy(train_pos), test_x, torch.from_numpy(test_pos),
+                                  steps=args.steps, seed=s, init=init) for s in range(args.probe_seeds)]
+                test = np.mean([r["test_cm"] for r in runs], axis=0)
+                row = {"view": view.name, "task": view.task, "camera_fov": dict(TASKS[view.task].camera_fov),
+                       "image_size": view.image_size, "input_size": view.input_size, "camera": cam,
+                       "init": init_name, "init_path": None if init_path is None else str(init_path),
+                       "feature_shape": list(train_x.shape[1:]), "runs": runs,
+                       "test_cm_mean": test.tolist(), "test_cm_overall": float(test.mean()),
+                       "seconds": round(time.time() - start, 1)}
+                results.append(row)
+                print(f"{view.name:>10} {cam:>9} {init_name:>8} features {tuple(train_x.shape[1:])}: held-out "
+                      f"|error| {row['test_cm_overall']:.2f} cm (per entity x/y {np.round(test, 2).tolist()}; "
+                      f"mean guess {np.mean(runs[0]['mean_guess_cm']):.2f} cm; train "
+                      f"{np.mean([r['train_cm'] for r in runs]):.2f} cm)", flush=True)
+    if args.out:
+        record = {"bench": "placement_probe", "cameras": cameras, "train_seeds": [0, args.train - 1],
+                  "test_seeds": [test_seeds[0], test_seeds[-1]], "steps": args.steps,
+                  "probe_seeds": args.probe_seeds, "backbone": "efficientnet_lite0",
+                  "backbone_provenance": provenance, "torch": torch.__version__, "results": results}
+        atomic_write_json(args.out, record)
+        print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
