@@ -132,7 +132,7 @@ def test_camera_fov_zooms_that_camera_only():
     frames are the same as the stock task's."""
     frames = {}
     for task in ("stack_cube_ee", "stack_cube_ee_zoom"):
-        env = make_env(task, image_size=64, masks=True, seed=3)
+        env = make_env(task, image_size=84, masks=True, seed=1)
         try:
             frames[task] = env.reset()
         finally:
