@@ -128,13 +128,13 @@ def load_init(path: Path, camera: str, input_size: int) -> nn.Module:
 
 
 def fit_probe(train_x, train_y, test_x, test_y, *, steps: int, seed: int, batch: int = 64,
-              init: nn.Module | None = None) -> dict:
+              init: nn.Module | None = None, hidden: int = 64) -> dict:
     """Held-out mean absolute error per entity and axis, in cm (targets standardised).
     ``init``: the adapter to start from (a copy is trained), else a fresh one."""
     torch.manual_seed(seed)
     flat_train = train_y.reshape(len(train_y), -1)
     mean, std = flat_train.mean(0), flat_train.std(0).clamp_min(1e-6)
-    model = PlacementHead(train_x.shape[1], train_y.shape[1], adapter=copy.deepcopy(init))
+    model = PlacementHead(train_x.shape[1], train_y.shape[1], adapter=copy.deepcopy(init), hidden=hidden)
     opt = torch.optim.AdamW(model.parameters(), lr=1e-3, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
     gen = torch.Generator().manual_seed(seed)
@@ -167,6 +167,7 @@ def main(argv=None) -> int:
     ap.add_argument("--train", type=int, default=200, help="training scenes (seeds 0..train-1)")
     ap.add_argument("--test", type=int, default=100, help="held-out scenes (seeds 100000..)")
     ap.add_argument("--steps", type=int, default=1500)
+    ap.add_argument("--hidden", type=int, default=64, help="a fresh adapter's hidden channels (the grids': 64)")
     ap.add_argument("--probe-seeds", type=int, default=2, help="probe trainings per view and camera")
     ap.add_argument("--weights", default="pretrained", help="'pretrained', a checkpoint path, or 'random'")
     ap.add_argument("--init", action="append", default=[], metavar="NAME=ADAPTER_DIR",
@@ -200,7 +201,8 @@ def main(argv=None) -> int:
             for init_name, init_path in inits.items():
                 init = None if init_path is None else load_init(init_path, cam, view.input_size)
                 runs = [fit_probe(train_x, torch.from_numpy(train_pos), test_x, torch.from_numpy(test_pos),
-                                  steps=args.steps, seed=s, init=init) for s in range(args.probe_seeds)]
+                                  steps=args.steps, seed=s, init=init, hidden=args.hidden)
+                        for s in range(args.probe_seeds)]
                 test = np.mean([r["test_cm"] for r in runs], axis=0)
                 row = {"view": view.name, "task": view.task, "camera_fov": dict(TASKS[view.task].camera_fov),
                        "image_size": view.image_size, "input_size": view.input_size, "camera": cam,
@@ -215,7 +217,7 @@ def main(argv=None) -> int:
                       f"{np.mean([r['train_cm'] for r in runs]):.2f} cm)", flush=True)
     if args.out:
         record = {"bench": "placement_probe", "cameras": cameras, "train_seeds": [0, args.train - 1],
-                  "test_seeds": [test_seeds[0], test_seeds[-1]], "steps": args.steps,
+                  "test_seeds": [test_seeds[0], test_seeds[-1]], "steps": args.steps, "hidden": args.hidden,
                   "probe_seeds": args.probe_seeds, "backbone": "efficientnet_lite0",
                   "backbone_provenance": provenance, "torch": torch.__version__, "results": results}
         atomic_write_json(args.out, record)
