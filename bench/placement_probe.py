@@ -128,14 +128,19 @@ def load_init(path: Path, camera: str, input_size: int) -> nn.Module:
 
 
 def fit_probe(train_x, train_y, test_x, test_y, *, steps: int, seed: int, batch: int = 64,
-              init: nn.Module | None = None, hidden: int = 64) -> dict:
+              init: nn.Module | None = None, hidden: int = 64, freeze_init: bool = False) -> dict:
     """Held-out mean absolute error per entity and axis, in cm (targets standardised).
-    ``init``: the adapter to start from (a copy is trained), else a fresh one."""
+    ``init``: the adapter to start from (a copy is trained, or with ``freeze_init`` kept
+    fixed while only the head learns), else a fresh one."""
+    if freeze_init and init is None:
+        raise ValueError("freeze_init needs an init adapter")
     torch.manual_seed(seed)
     flat_train = train_y.reshape(len(train_y), -1)
     mean, std = flat_train.mean(0), flat_train.std(0).clamp_min(1e-6)
     model = PlacementHead(train_x.shape[1], train_y.shape[1], adapter=copy.deepcopy(init), hidden=hidden)
-    opt = torch.optim.AdamW(model.parameters(), lr=1e-3, weight_decay=1e-4)
+    if freeze_init:
+        model.adapter.requires_grad_(False)
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-3, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
     gen = torch.Generator().manual_seed(seed)
     for _ in range(steps):
@@ -172,16 +177,20 @@ def main(argv=None) -> int:
     ap.add_argument("--weights", default="pretrained", help="'pretrained', a checkpoint path, or 'random'")
     ap.add_argument("--init", action="append", default=[], metavar="NAME=ADAPTER_DIR",
                     help="also probe starting from this saved adapter (repeatable); a fresh one is always probed")
+    ap.add_argument("--frozen-too", action="store_true",
+                    help="also probe each --init adapter kept frozen (only the head learns)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
     cameras = args.camera or ["agentview"]
     weights = None if args.weights == "random" else args.weights
-    inits = {"scratch": None}
+    inits = {"scratch": (None, False)}
     for item in args.init:
         name, sep, path = item.partition("=")
         if not sep or not name or not Path(path).is_dir():
             raise SystemExit(f"--init {item!r}: expected NAME=ADAPTER_DIR with an existing folder")
-        inits[name] = Path(path)
+        inits[name] = (Path(path), False)
+        if args.frozen_too:
+            inits[f"{name}_frozen"] = (Path(path), True)
     train_seeds = list(range(args.train))
     test_seeds = list(range(100000, 100000 + args.test))
 
@@ -198,15 +207,15 @@ def main(argv=None) -> int:
         for cam in cameras:
             train_x, provenance = encode(train_img[cam], view.input_size, weights)
             test_x, _ = encode(test_img[cam], view.input_size, weights)
-            for init_name, init_path in inits.items():
+            for init_name, (init_path, frozen) in inits.items():
                 init = None if init_path is None else load_init(init_path, cam, view.input_size)
                 runs = [fit_probe(train_x, torch.from_numpy(train_pos), test_x, torch.from_numpy(test_pos),
-                                  steps=args.steps, seed=s, init=init, hidden=args.hidden)
+                                  steps=args.steps, seed=s, init=init, hidden=args.hidden, freeze_init=frozen)
                         for s in range(args.probe_seeds)]
                 test = np.mean([r["test_cm"] for r in runs], axis=0)
                 row = {"view": view.name, "task": view.task, "camera_fov": dict(TASKS[view.task].camera_fov),
                        "image_size": view.image_size, "input_size": view.input_size, "camera": cam,
-                       "init": init_name, "init_path": None if init_path is None else str(init_path),
+                       "init": init_name, "init_path": None if init_path is None else str(init_path), "init_frozen": frozen,
                        "feature_shape": list(train_x.shape[1:]), "runs": runs,
                        "test_cm_mean": test.tolist(), "test_cm_overall": float(test.mean()),
                        "seconds": round(time.time() - start, 1)}

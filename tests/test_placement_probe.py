@@ -58,6 +58,11 @@ def test_probe_starts_from_a_saved_adapter_without_changing_it(probe, tmp_path):
     x, y = _blob_features(32, seed=0)
     probe.fit_probe(x, y, x, y, steps=5, seed=0, init=init)
     assert all(torch.equal(before[k], v) for k, v in init.state_dict().items())  # a copy was trained
+    frozen = probe.fit_probe(x, y, x, y, steps=20, seed=0, init=init, freeze_init=True)
+    moved = probe.fit_probe(x, y, x, y, steps=20, seed=0, init=init)
+    assert frozen["train_cm"] != moved["train_cm"]  # fine-tuning the adapter changes the fit
+    with pytest.raises(ValueError, match="freeze_init needs an init adapter"):
+        probe.fit_probe(x, y, x, y, steps=1, seed=0, freeze_init=True)
     with pytest.raises(KeyError, match="no adapter for camera 'wrist'"):
         probe.load_init(tmp_path / "adapter", "wrist", 168)
     with pytest.raises(ValueError, match="168 px backbone input, the view uses 256"):
