@@ -225,7 +225,7 @@ def main(argv=None) -> int:
                       f"mean guess {np.mean(runs[0]['mean_guess_cm']):.2f} cm; train "
                       f"{np.mean([r['train_cm'] for r in runs]):.2f} cm)", flush=True)
     if args.out:
-        record = {"bench": "placement_probe", "cameras": cameras, "train_seeds": [0, args.train - 1],
+        record = {"bench": "placement_probe", "argv": list(sys.argv[1:] if argv is None else argv), "cameras": cameras, "train_seeds": [0, args.train - 1],
                   "test_seeds": [test_seeds[0], test_seeds[-1]], "steps": args.steps, "hidden": args.hidden,
                   "probe_seeds": args.probe_seeds, "backbone": "efficientnet_lite0",
                   "backbone_provenance": provenance, "torch": torch.__version__, "results": results}

@@ -471,7 +471,7 @@ def test_ray_launcher_local_instance(tmp_path):
 
 
 SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "curve": 2, "smoke": 2,
-           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 3, "paper": 288, "square_100": 9, "loss_ablation": 21,
+           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
@@ -534,19 +534,21 @@ def test_stack_cube_ee_100_is_the_ee_curve_plus_100_demo_runs():
         assert {**c, "num_demos": 30, "data": base["data"]} == base
 
 
-def test_stack_cube_ee_proxy_adds_a_place_sphere_gap_arm_to_the_100_demo_runs():
+def test_stack_cube_ee_proxy_adds_gap_arms_with_other_proxies_to_the_100_demo_runs():
     """Its SS and Lift-GAP runs are stack_cube_ee_100's (same ids: already measured there);
-    the new arm is GAP pre-trained on PlaceSphere, otherwise the Lift-GAP run's config."""
+    the new arms are GAP pre-trained on PlaceSphere and on StackCube's own demo scenes,
+    otherwise the Lift-GAP run's config."""
     hundred = {r.id: r.config for r in load_grid("stack_cube_ee_100").runs if r.config["num_demos"] == 100}
     runs = {r.id: r.config for r in load_grid("stack_cube_ee_proxy").runs}
     reused = set(runs) & set(hundred)
     assert sorted(runs[i]["method"] for i in reused) == ["gap", "ss"]
-    (new,) = [c for i, c in runs.items() if i not in reused]
     (lift,) = [c for i, c in runs.items() if i in reused and c["method"] == "gap"]
-    assert lift["proxy"]["task"] == "lift" and new["proxy"]["task"] == "place_sphere"
-    assert new["proxy"]["entities"] == ["robot", "sphere"]
+    new = {c["proxy"]["task"]: c for i, c in runs.items() if i not in reused}
+    assert lift["proxy"]["task"] == "lift" and sorted(new) == ["place_sphere", "stack_cube_ee"]
+    assert new["place_sphere"]["proxy"]["entities"] == ["robot", "sphere"]
+    assert new["stack_cube_ee"]["proxy"]["entities"] == ["cubeA", "cubeB"]
     strip = lambda c: {**c, "proxy": {k: v for k, v in c["proxy"].items() if k not in ("task", "entities")}}
-    assert strip(new) == strip(lift)
+    assert all(strip(c) == strip(lift) for c in new.values())
 
 
 @pytest.mark.parametrize("grid, reference, moved", [
