@@ -471,7 +471,7 @@ def test_ray_launcher_local_instance(tmp_path):
 
 
 SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "curve": 2, "smoke": 2,
-           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "paper": 288, "square_100": 9, "loss_ablation": 21,
+           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
@@ -549,6 +549,17 @@ def test_stack_cube_ee_proxy_adds_gap_arms_with_other_proxies_to_the_100_demo_ru
     assert new["stack_cube_ee"]["proxy"]["entities"] == ["cubeA", "cubeB"]
     strip = lambda c: {**c, "proxy": {k: v for k, v in c["proxy"].items() if k not in ("task", "entities")}}
     assert all(strip(c) == strip(lift) for c in new.values())
+
+
+def test_stack_cube_ee_proxy_4k_is_the_stack_cube_arm_cut_at_4k_steps():
+    (short,) = load_grid("stack_cube_ee_proxy_4k").runs
+    (full,) = [r for r in load_grid("stack_cube_ee_proxy").runs if r.config["proxy"]["task"] == "stack_cube_ee"]
+    assert load_grid("stack_cube_ee_proxy_4k").name == "stack_cube_ee_proxy"  # one results folder
+    assert short.config["train"]["steps"] == 4000 and short.config["train"]["snapshot_at"] == [2000]
+    assert short.config["train"]["schedule_steps"] == full.config["train"]["schedule_steps"] == 16000
+    train = {k: v for k, v in full.config["train"].items() if k not in ("steps", "snapshot_at")}
+    assert {k: v for k, v in short.config["train"].items() if k not in ("steps", "snapshot_at")} == train
+    assert {**short.config, "train": full.config["train"]} == full.config
 
 
 @pytest.mark.parametrize("grid, reference, moved", [
