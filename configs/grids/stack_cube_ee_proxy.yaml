@@ -13,8 +13,9 @@ description: >
   better than scratch. Does the policy place new cubes with keypoints anchored on them?
   Settings otherwise those of stack_cube_ee_100 (seed 0, 8,000 steps, EMA snapshots at
   2k/4k/6k, the same 20 held-out episodes). One new arm (--only proxy.task=place_sphere)
-  took 82 min with one worker on a 2-core CPU (shared with side jobs), 16 min of it
-  collecting the 100 demos.
+  took about 85 min to its final evaluation with one worker on a 2-core CPU (shared with
+  side jobs), 16 min of it collecting the 100 demos; its snapshots' evaluations add
+  about 15 min more on free cores.
 extends: [stack_cube_ee_curve]
 base:
   data: {total_demos: 100}
