@@ -63,8 +63,9 @@ def entity_positions(env) -> np.ndarray:
     return np.stack(out).astype(np.float32)
 
 
-def scenes(task: str, image_size: int, seeds: list[int], cameras: list[str]):
-    """First frames ``{camera: uint8 [N, H, W, 3]}`` and positions ``[N, E, 2]`` at ``seeds``."""
+def scenes(task: str, image_size: int, seed_sets: list[list[int]], cameras: list[str]):
+    """For each list of seeds, the first frames ``{camera: uint8 [N, H, W, 3]}`` and the
+    positions ``[N, E, 2]`` there (one env for all of them)."""
     from tqdm import tqdm
 
     from gap_rl.envs import TASKS, make_env
@@ -72,30 +73,30 @@ def scenes(task: str, image_size: int, seeds: list[int], cameras: list[str]):
     if TASKS[task].simulator != "maniskill":
         raise ValueError(f"--view task {task!r}: the probe reads ManiSkill actor poses; {TASKS[task].simulator} tasks are not supported")
     env = make_env(task, image_size=image_size)
-    images = {c: [] for c in cameras}
-    positions = []
+    out = []
     try:
-        for seed in tqdm(seeds, desc=f"{task}@{image_size}px scenes", leave=False):
-            env.set_seed(seed)
-            td = env.reset()
-            for c in cameras:
-                images[c].append(td[c, "pixels"].numpy())
-            positions.append(entity_positions(env))
+        for seeds in seed_sets:
+            images = {c: [] for c in cameras}
+            positions = []
+            for seed in tqdm(seeds, desc=f"{task}@{image_size}px scenes", leave=False):
+                env.set_seed(seed)
+                td = env.reset()
+                for c in cameras:
+                    images[c].append(td[c, "pixels"].numpy())
+                positions.append(entity_positions(env))
+            out.append(({c: np.stack(v) for c, v in images.items()}, np.stack(positions)))
     finally:
         env.close()
-    return {c: np.stack(v) for c, v in images.items()}, np.stack(positions)
+    return out
 
 
-def encode(images: np.ndarray, input_size: int, weights: str) -> tuple[torch.Tensor, dict]:
+def frozen_encoder(input_size: int, weights: str | None, cameras: list[str]):
+    """The runs' frozen Lite0 (stride 16) as a :class:`VFMEncoder` over ``cameras``."""
     from gap_rl.models.backbones import build_backbone
-    from gap_rl.models.backbones.base import images_from_pixels
+    from gap_rl.transforms.vfm_encoder import VFMEncoder
 
     net = build_backbone("efficientnet_lite0", weights=weights, input_size=input_size, out_stride=16)
-    net.eval()
-    pixels = images_from_pixels(torch.from_numpy(images), where="probe frames")
-    with torch.no_grad():
-        feats = torch.cat([net(chunk) for chunk in pixels.split(64)])
-    return feats, dict(net.provenance)
+    return VFMEncoder(net, cameras, chunk_size=64), dict(net.provenance)
 
 
 class PlacementHead(nn.Module):
@@ -202,11 +203,12 @@ def main(argv=None) -> int:
         if view.task not in TASKS:
             raise SystemExit(f"--view {view.name}: unknown task {view.task!r}")
         start = time.time()
-        train_img, train_pos = scenes(view.task, view.image_size, train_seeds, cameras)
-        test_img, test_pos = scenes(view.task, view.image_size, test_seeds, cameras)
+        (train_img, train_pos), (test_img, test_pos) = scenes(view.task, view.image_size, [train_seeds, test_seeds],
+                                                              cameras)
+        encoder, provenance = frozen_encoder(view.input_size, weights, cameras)
         for cam in cameras:
-            train_x, provenance = encode(train_img[cam], view.input_size, weights)
-            test_x, _ = encode(test_img[cam], view.input_size, weights)
+            train_x = encoder.encode(cam, torch.from_numpy(train_img[cam]))
+            test_x = encoder.encode(cam, torch.from_numpy(test_img[cam]))
             for init_name, (init_path, frozen) in inits.items():
                 init = None if init_path is None else load_init(init_path, cam, view.input_size)
                 runs = [fit_probe(train_x, torch.from_numpy(train_pos), test_x, torch.from_numpy(test_pos),
