@@ -255,3 +255,47 @@ def test_garbage_frames_rebuild_the_simulator_and_retry(tmp_path):
     assert report.complete and report.tries == 5  # seeds 0, 1, 2 (after a rebuild), 3 (skipped), 4
     assert len(built) == 3 and built[0].closed and built[1].closed
     assert file_contents(tmp_path / "d.hdf5")[1] == [0, 1, 2, 4]
+
+
+def test_a_file_of_reset_scenes_says_so_and_never_mixes_with_demos(tmp_path):
+    out = tmp_path / "scenes.hdf5"
+    with pytest.raises(ValueError, match=r"frames must be one of \['demos', 'resets'\], got 'reset'"):
+        collect("can", 1, out, image_size=S, frames="reset", **Recorder().kwargs())
+    collect("can", 2, out, image_size=S, masks=True, frames="resets", **Recorder().kwargs())
+    with h5py.File(out, "r") as f:
+        assert json.loads(f["data"].attrs["env_args"])["gap_rl"]["frames"] == "resets"
+    with pytest.raises(ValueError, match="env_args"):  # demos appended to a file of scenes
+        collect("can", 3, out, image_size=S, masks=True, **Recorder().kwargs())
+    demos = tmp_path / "demos.hdf5"
+    collect("can", 1, demos, image_size=S, masks=True, **Recorder().kwargs())
+    with h5py.File(demos, "r") as f:  # demo files keep their layout
+        assert "frames" not in json.loads(f["data"].attrs["env_args"])["gap_rl"]
+
+
+def test_reset_scenes_are_the_tasks_reset_frames_and_no_policy_trains_on_them(tmp_path):
+    """ManiSkill StackCube: each scene is one frame, the env's own reset at that seed
+    (pixels and masks), the cubes' placements differ between seeds, and the policy's
+    data loader refuses the file."""
+    from gap_rl.envs import make_env
+    from gap_rl.loops.datasets import policy_inputs, require_actions
+
+    out = tmp_path / "scenes.hdf5"
+    report = collect("stack_cube_ee", 2, out, seed=5, image_size=32, masks=True, frames="resets", progress=False)
+    assert report.complete and report.tries == 2
+    scenes = read_demos(out, with_masks=True)
+    assert [len(s) for s in scenes] == [1, 1]
+    env = make_env("stack_cube_ee", image_size=32, masks=True, seed=5)
+    try:
+        for seed, scene in zip((5, 6), scenes):
+            env.set_seed(seed)
+            td = env.reset()
+            for cam in ("agentview", "wrist"):
+                assert torch.equal(scene[cam, "pixels"][0], td[cam, "pixels"]), (seed, cam)
+            assert torch.equal(scene["agentview", "masks"][0], td["agentview", "masks"]), seed
+    finally:
+        env.close()
+    assert not torch.equal(scenes[0]["agentview", "masks"], scenes[1]["agentview", "masks"])
+    with pytest.raises(ValueError, match=r"scenes.hdf5: its episodes are 'resets' frames"):
+        require_actions(out)
+    with pytest.raises(ValueError, match="a policy needs demos"):
+        policy_inputs("ss", {"name": "resnet18"}, out, tmp_path / "cache", num_demos=2)

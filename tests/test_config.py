@@ -23,6 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
     ({"num_demos": 60}, "'num_demos': 60 demos asked but data.total_demos is 50"),
     ({"policy": {"horizon": 10, "down_dims": [8, 16, 32]}}, "'policy.horizon': 10 must be divisible by 4"),
     ({"proxy": {"terms": ["centre"]}}, "'proxy.terms'"),
+    ({"proxy": {"frames": "reset"}}, "'proxy.frames': expected one of ['demos', 'resets'], got 'reset'"),
     ({"eval": 3}, "'eval': expected a mapping"),
     ({"train": {"steps": 100, "schedule_steps": 50}}, "'train.schedule_steps': needs 'steps' and must be an integer >= it"),
     ({"train": {"steps": None, "epochs": 3, "schedule_steps": 500}}, "'train.schedule_steps': needs 'steps'"),
@@ -89,3 +90,20 @@ def test_one_section_reads_as_the_whole_config_does_and_resolves_its_budget():
     with pytest.raises(ConfigError, match="'train.warmup_steps': must be >= 0"):
         RunConfig.from_dict({"train": {"warmup_steps": -1}})
 
+
+
+def test_reset_scenes_are_a_proxy_file_of_their_own_and_leave_the_demo_keys_as_they_were():
+    cfg = {"task": "stack_cube_ee", "method": "gap", "backbone": "efficientnet_lite0", "num_demos": 100,
+           "data": {"total_demos": 100}, "proxy": {"task": "stack_cube_ee", "entities": ["cubeA", "cubeB"]}}
+    target, demos, adapter = experiment.shared_artifacts(cfg)
+    # the key of the 100 StackCube demos on the grids' shared folders: adding frame sources must not move it
+    assert target.key == demos.key == "demos-7fae7200ef3e" and "source" not in demos.config
+    scenes_cfg = {**cfg, "proxy": {**cfg["proxy"], "frames": "resets", "num_demos": 2000}}
+    experiment.validate_run(scenes_cfg)
+    target2, scenes, adapter2 = experiment.shared_artifacts(scenes_cfg)
+    assert target2.key == target.key and scenes.config["source"] == "resets" and scenes.config["num_demos"] == 2000
+    assert scenes.key != experiment.shared_artifacts({**scenes_cfg, "proxy": {**scenes_cfg["proxy"],
+                                                                              "frames": "demos"}})[1].key
+    assert adapter2.depends == (scenes.key,) and adapter2.key != adapter.key
+    with pytest.raises(ValueError, match="'proxy.frames': 'resets' frames carry no expert actions"):
+        experiment.validate_run({**scenes_cfg, "method": "policy_pretrain"})

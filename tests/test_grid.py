@@ -471,7 +471,7 @@ def test_ray_launcher_local_instance(tmp_path):
 
 
 SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "curve": 2, "smoke": 2,
-           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "paper": 288, "square_100": 9, "loss_ablation": 21,
+           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 2, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
@@ -560,6 +560,18 @@ def test_stack_cube_ee_proxy_4k_is_the_stack_cube_arm_cut_at_4k_steps():
     train = {k: v for k, v in full.config["train"].items() if k not in ("steps", "snapshot_at")}
     assert {k: v for k, v in short.config["train"].items() if k not in ("steps", "snapshot_at")} == train
     assert {**short.config, "train": full.config["train"]} == full.config
+
+
+def test_stack_cube_ee_scenes_is_the_stack_cube_proxy_arm_on_reset_scenes_fine_tuned_and_frozen():
+    (demo_frames,) = [r.config for r in load_grid("stack_cube_ee_proxy").runs
+                      if r.config["proxy"]["task"] == "stack_cube_ee"]
+    runs = {r.config["method"]: r.config for r in load_grid("stack_cube_ee_scenes").runs}
+    assert sorted(runs) == ["gap", "gap_frozen"]
+    for cfg in runs.values():
+        assert cfg["proxy"] == {**demo_frames["proxy"], "frames": "resets", "num_demos": 2000}
+        assert cfg["train"] == {**demo_frames["train"], "snapshot_at": [4000]}
+    assert {**runs["gap"], "proxy": demo_frames["proxy"], "train": demo_frames["train"]} == demo_frames
+    assert {**runs["gap_frozen"], "method": "gap"} == runs["gap"]
 
 
 @pytest.mark.parametrize("grid, reference, moved", [

@@ -77,6 +77,27 @@ def _tiny_policy(seed=0):
                         policy_cfg={"down_dims": (16, 32), "step_embed_dim": 16})
 
 
+@pytest.mark.parametrize("method, adapter_trains", [("gap_frozen", False), ("gap", True)])
+def test_a_frozen_gap_adapter_keeps_its_pre_trained_weights_while_the_head_learns(method, adapter_trains, tmp_path):
+    from gap_rl.models.adapters.io import build_adapter
+
+    episodes, _ = _features(synthetic_episodes(2, 20, size=32), tmp_path)
+    torch.manual_seed(7)
+    pre_trained = {c: build_adapter("keypoint", in_channels=64, num_keypoints=4, hidden_channels=8) for c in CAMS}
+    torch.manual_seed(0)
+    policy = build_policy(method, cameras=CAMS, channels=64, proprio_dim=9, action_dim=7,
+                          adapter_cfg={"num_keypoints": 4, "hidden_channels": 8},
+                          policy_cfg={"down_dims": (16, 32), "step_embed_dim": 16}, pretrained_adapters=pre_trained)
+    head_before = {k: v.clone() for k, v in policy.unet.state_dict().items()}
+    cfg = TrainConfig(steps=6, batch_size=8, warmup_steps=0, lr=1e-2, ema_decay=0.5)
+    trained = train_policy(episodes, policy, tmp_path / method, cfg)["ema_policy"]
+    for cam in CAMS:
+        got, start = trained.encoder.poolers[cam].state_dict(), pre_trained[cam].state_dict()
+        unchanged = all(torch.equal(got[k], start[k]) for k in start)
+        assert unchanged != adapter_trains, (method, cam)
+    assert any(not torch.equal(v, head_before[k]) for k, v in trained.unet.state_dict().items())
+
+
 def test_killed_training_resumes_to_the_same_weights(tmp_path):
     episodes, _ = _features(synthetic_episodes(2, 20, size=32), tmp_path)
     cfg = TrainConfig(steps=12, batch_size=8, checkpoint_every=4, warmup_steps=0)

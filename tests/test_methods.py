@@ -30,10 +30,11 @@ def _build(name):
 
 
 def test_every_method_has_one_record():
-    assert set(METHODS) == {"e2e", "ss", "afa", "gap", "avgpool", "policy_pretrain"}
+    assert set(METHODS) == {"e2e", "ss", "afa", "gap", "gap_frozen", "avgpool", "policy_pretrain"}
     assert [n for n, m in METHODS.items() if m.trains_backbone] == ["e2e"]
+    assert [n for n, m in METHODS.items() if not m.trains_pooler] == ["gap_frozen"]
     assert {n: m.init_from for n, m in METHODS.items() if m.init_from} == {
-        "gap": "gap_adapter", "policy_pretrain": "proxy_policy_adapter"}
+        "gap": "gap_adapter", "gap_frozen": "gap_adapter", "policy_pretrain": "proxy_policy_adapter"}
     assert get_method("policy_pretrain").pooler_kind({"pooler": "afa"}) == "attentive"
     assert get_method("gap").has_keypoints({}) and not get_method("afa").has_keypoints({})
     with pytest.raises(ValueError, match="unknown method 'gapp'"):

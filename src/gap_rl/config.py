@@ -15,6 +15,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
+from gap_rl.data.collection import FRAME_SOURCES
 from gap_rl.devices import AUTOCAST_CHOICES, DeviceError, check_device_name
 from gap_rl.objectives.gap import DEFAULT_DELTA_MIN, DEFAULT_SPREAD_SCALE, DEFAULT_WEIGHTS, GAP_TERMS
 
@@ -35,7 +36,8 @@ class ProxyConfig:
     """GAP pretraining on the proxy task (and the action-pretraining baseline's budget)."""
 
     task: str = "lift"
-    num_demos: int = 100
+    num_demos: int = 100  # episodes of the proxy file: demos, or scenes with frames "resets"
+    frames: str = "demos"  # "demos": the scripted expert's; "resets": one reset frame per seed, no expert
     steps: int = 10_000
     batch_size: int = 64
     lr: float = 1e-3
@@ -205,6 +207,9 @@ class RunConfig:
             raise ConfigError(f"run config 'device': {err}") from None
         if self.backbone_autocast not in AUTOCAST_CHOICES:
             raise ConfigError(f"run config 'backbone_autocast': expected null or 'bf16', got {self.backbone_autocast!r}")
+        if self.proxy.frames not in FRAME_SOURCES:
+            raise ConfigError(f"run config 'proxy.frames': expected one of {list(FRAME_SOURCES)}, "
+                              f"got {self.proxy.frames!r}")
         bad = [t for t in self.proxy.terms if t not in GAP_TERMS]
         if bad or not self.proxy.terms:
             raise ConfigError(f"run config 'proxy.terms': {self.proxy.terms} must be a non-empty subset of {GAP_TERMS}")

@@ -25,7 +25,9 @@ from gap_rl.atomic import atomic_write_json
 from gap_rl.config import AdapterConfig, ProxyConfig, RunConfig, TrainConfig, read_section
 from gap_rl.devices import device_record, resolve_device
 from gap_rl.filelock import exclusive_lock
-from gap_rl.loops.datasets import CAMERAS, demos_with_features, mask_entities, policy_inputs, select_entities
+from gap_rl.loops.datasets import (
+    CAMERAS, demos_with_features, mask_entities, policy_inputs, require_actions, select_entities,
+)
 from gap_rl.methods import (
     METHODS, PRETRAINABLE_POOLERS, build_policy, get_method, trainable_parameters,
 )
@@ -89,6 +91,9 @@ def validate_run(cfg: dict) -> None:
                 f"{len(chosen)} entities {list(chosen)} of proxy task {proxy['task']!r}; choose a subset "
                 f"with 'proxy.entities'"
             )
+        if method.init_from == "proxy_policy_adapter" and proxy["frames"] != "demos":
+            raise ValueError(f"run config 'proxy.frames': {proxy['frames']!r} frames carry no expert actions; "
+                             f"method {cfg['method']!r} pre-trains on actions and needs 'demos'")
     if method.pooler is None and cfg["adapter"]["pooler"] not in PRETRAINABLE_POOLERS:
         raise ValueError(f"run config 'adapter.pooler': must be one of {sorted(PRETRAINABLE_POOLERS)}")
 
@@ -99,9 +104,13 @@ def validate_run(cfg: dict) -> None:
 DEMO_FRAMES_VERSION = 2
 
 
-def _demo_artifact(task: str, num_demos: int, image_size: int, masks: bool, seed: int) -> Artifact:
+def _demo_artifact(task: str, num_demos: int, image_size: int, masks: bool, seed: int,
+                   source: str = "demos") -> Artifact:
+    """A demo file, or with ``source="resets"`` a file of expert-free scenes (GAP's only)."""
     config = {"task": task, "num_demos": num_demos, "image_size": image_size, "masks": masks, "seed": seed,
               "frames": DEMO_FRAMES_VERSION}
+    if source != "demos":  # the expert's demo files keep the keys they always had
+        config["source"] = source
     return Artifact("demos", _key("demos", config), config)
 
 
@@ -113,9 +122,11 @@ def shared_artifacts(cfg: dict) -> list[Artifact]:
     kind = get_method(cfg["method"]).init_from
     if kind:
         proxy = cfg["proxy"]
-        demos = _demo_artifact(proxy["task"], proxy["num_demos"], data["image_size"], True, data["collect_seed"])
+        demos = _demo_artifact(proxy["task"], proxy["num_demos"], data["image_size"], True, data["collect_seed"],
+                               proxy["frames"])
+        # the demo file's key already says which task and frames
         config = {"demos": demos.key, "backbone": _backbone_cfg(cfg), "adapter": cfg["adapter"],
-                  "proxy": {k: v for k, v in proxy.items() if k != "task"}}
+                  "proxy": {k: v for k, v in proxy.items() if k not in ("task", "frames")}}
         if kind == "proxy_policy_adapter":
             config["policy"] = cfg["policy"]
         out += [demos, Artifact(kind, _key(kind, config), config, (demos.key,), device=cfg["device"])]
@@ -154,7 +165,7 @@ def build_artifact(artifact: Artifact, shared_dir: Path) -> Path:
             from gap_rl.collect import collect
 
             report = collect(c["task"], c["num_demos"], path, seed=c["seed"], image_size=c["image_size"],
-                             masks=c["masks"])
+                             masks=c["masks"], frames=c.get("source", "demos"))
             if not report.complete:
                 raise RuntimeError(f"demo collection for {c['task']} incomplete: {report.summary()}")
             return path
@@ -188,6 +199,7 @@ def _pretrain_policy_artifact(c: dict, demos_path: Path, out: Path, shared_dir: 
     from gap_rl.models.adapters.io import adapter_spec, save_adapters
     from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
 
+    require_actions(demos_path)
     backbone = backbone_from_config(c["backbone"], device=device)
     episodes = demos_with_features(demos_path, backbone, shared_dir / "features", masks=False)
     channels = episodes[0].get((CAMERAS[0], "features")).shape[-3]

@@ -8,6 +8,8 @@ backbone and policy and in how it is initialised and trained:
 ``ss``              frozen backbone + keypoint adapter from scratch
 ``afa``             frozen backbone + attentive pooler
 ``gap``             frozen backbone + keypoint adapter initialised by GAP
+``gap_frozen``      frozen backbone + GAP's keypoint adapter kept fixed (only the
+                    policy head learns): an ablation of GAP's fine-tuning
 ``avgpool``         frozen backbone + global average pooling
 ``policy_pretrain`` frozen backbone + adapter pretrained with the action loss on
                     the proxy task, transferred without its diffusion head
@@ -37,6 +39,7 @@ class Method:
     pooler: str | None  # adapter kind; None: the run's ``adapter.pooler`` picks it (ss | afa)
     init_from: str | None = None  # the shared artefact whose adapter initialises the pooler
     trains_backbone: bool = False
+    trains_pooler: bool = True  # False: the pooler keeps its initial (pre-trained) weights
 
     def pooler_kind(self, adapter_cfg: Mapping) -> str:
         return self.pooler or POOLER_CHOICES[adapter_cfg.get("pooler", "ss")]
@@ -59,6 +62,8 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("ss", "frozen backbone + keypoint adapter from scratch", "keypoint"),
     Method("afa", "frozen backbone + attentive pooler", "attentive"),
     Method("gap", "frozen backbone + keypoint adapter initialised by GAP", "keypoint", init_from="gap_adapter"),
+    Method("gap_frozen", "frozen backbone + GAP keypoint adapter kept fixed", "keypoint", init_from="gap_adapter",
+           trains_pooler=False),
     Method("avgpool", "frozen backbone + global average pooling", "avgpool"),
     Method("policy_pretrain", "frozen backbone + adapter pretrained with the action loss on the proxy task, "
            "transferred without its diffusion head", None, init_from="proxy_policy_adapter"),
@@ -107,6 +112,8 @@ def build_policy(
             if pretrained_adapters is None or cam not in pretrained_adapters:
                 raise ValueError(f"method {method!r} needs a pretrained adapter for camera {cam!r}")
             pooler.load_state_dict(pretrained_adapters[cam].state_dict())
+        if not m.trains_pooler:
+            pooler.requires_grad_(False)
         if m.trains_backbone:
             if e2e_backbones is None:
                 raise ValueError(f"method {method!r} needs its trainable backbones")

@@ -15,7 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from gap_rl.data.collection import collect
+from gap_rl.data.collection import FRAME_SOURCES, collect
 
 __all__ = ["main"]
 
@@ -36,6 +36,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-tries", type=int, default=None,
                    help="episodes this run may try (default 10 x missing demos)")
     p.add_argument("--max-episode-steps", type=int, default=None)
+    p.add_argument("--frames", choices=FRAME_SOURCES, default="demos",
+                   help="demos: the scripted expert's successful episodes; resets: one reset frame per seed, "
+                   "no expert (for GAP pre-training only: the actions just hold still)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -46,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
         report = collect(
             args.task, args.num_demos, args.out, seed=args.seed, image_size=args.image_size,
             masks=args.masks, max_tries=args.max_tries, max_episode_steps=args.max_episode_steps,
-            progress=not args.no_progress,
+            progress=not args.no_progress, frames=args.frames,
         )
     except KeyboardInterrupt:
         print(f"\ninterrupted; demos written so far are safe in {args.out}. "

@@ -33,7 +33,11 @@ from tqdm.auto import tqdm
 
 from gap_rl.data.hdf5_writer import DemoWriter
 
-__all__ = ["CollectReport", "collect", "env_args_for"]
+__all__ = ["FRAME_SOURCES", "CollectReport", "collect", "env_args_for"]
+
+# What a file's episodes are: "demos", the scripted expert's successful episodes; "resets",
+# one reset frame per seed and no expert (:mod:`gap_rl.envs.experts.scenes`), for GAP only.
+FRAME_SOURCES = ("demos", "resets")
 
 
 @dataclass
@@ -71,10 +75,14 @@ def _spec_field(spec: Any, name: str, default: Any = None) -> Any:
 
 
 def env_args_for(
-    task: str, spec: Any, *, image_size: int, masks: bool, max_episode_steps: int | None
+    task: str, spec: Any, *, image_size: int, masks: bool, max_episode_steps: int | None,
+    frames: str = "demos",
 ) -> dict[str, Any]:
     """robomimic-style ``env_args`` (``env_name``, ``type``, ``env_kwargs``) plus our options."""
     simulator = _spec_field(spec, "simulator", "unknown")
+    ours = {"task": task, "simulator": simulator, "entities": _spec_field(spec, "entities")}
+    if frames != "demos":  # demo files keep the layout they always had
+        ours["frames"] = frames
     return {
         "env_name": _spec_field(spec, "sim_id", task),
         # robomimic's EnvType: 1 = robosuite; other simulators keep their name
@@ -87,7 +95,7 @@ def env_args_for(
             else _spec_field(spec, "max_episode_steps"),
             "cameras": _spec_field(spec, "cameras"),
         },
-        "gap_rl": {"task": task, "simulator": simulator, "entities": _spec_field(spec, "entities")},
+        "gap_rl": ours,
     }
 
 
@@ -115,6 +123,7 @@ def collect(
     episode_runner: Callable[[Any, Any, int], tuple[Any, bool]] | None = None,
     task_spec: Any = None,
     progress: bool = True,
+    frames: str = "demos",
 ) -> CollectReport:
     """Run the task's expert until ``out`` holds ``num_demos`` successful demos.
 
@@ -138,11 +147,17 @@ def collect(
             ``max_episode_steps``; default ``gap_rl.envs.TASKS[task]`` (when the envs
             package is importable or the factories are not injected).
         progress: show a tqdm bar (demos, tries, success rate, ETA).
+        frames: ``"demos"`` (the expert's successful episodes) or ``"resets"``: ``num_demos``
+            scenes, each the reset frame at one seed with no expert
+            (:mod:`gap_rl.envs.experts.scenes`); their actions only hold the robot still, so
+            such a file serves GAP's pre-training and never a policy.
     """
     start_time = time.monotonic()
     out = Path(out)
     if num_demos <= 0:
         raise ValueError(f"num_demos must be positive, got {num_demos}")
+    if frames not in FRAME_SOURCES:
+        raise ValueError(f"frames must be one of {list(FRAME_SOURCES)}, got {frames!r}")
     if task_spec is None:
         injected = env_factory is not None and expert_factory is not None and episode_runner is not None
         try:
@@ -154,7 +169,7 @@ def collect(
                 raise
             task_spec = None
     env_args = env_args_for(
-        task, task_spec, image_size=image_size, masks=masks, max_episode_steps=max_episode_steps
+        task, task_spec, image_size=image_size, masks=masks, max_episode_steps=max_episode_steps, frames=frames
     )
     entities = _spec_field(task_spec, "entities") if masks else None
 
@@ -178,6 +193,11 @@ def collect(
 
         if env_factory is None:
             from gap_rl.envs import make_env as env_factory
+        if frames == "resets":
+            from gap_rl.envs.experts.scenes import HoldStill, run_scene
+
+            expert_factory = expert_factory or (lambda _task, env: HoldStill(env))
+            episode_runner = episode_runner or run_scene
         if expert_factory is None:
             from gap_rl.envs import make_expert as expert_factory
         if episode_runner is None:
@@ -190,7 +210,7 @@ def collect(
 
         env = make()
         bar = tqdm(
-            total=num_demos, initial=have, unit="demo", desc=f"collect {task}",
+            total=num_demos, initial=have, unit="scene" if frames == "resets" else "demo", desc=f"collect {task}",
             disable=not progress, dynamic_ncols=True,
         )
         try:

@@ -65,6 +65,17 @@ def select_entities(episodes, all_entities: list[str], chosen, cameras: Sequence
     return list(chosen)
 
 
+def require_actions(demos_path: str | Path) -> None:
+    """Refuse a file whose actions are not a demonstrator's: scenes collected with
+    ``--frames resets`` (:mod:`gap_rl.envs.experts.scenes`) only hold the robot still."""
+    from gap_rl.data import dataset_info
+
+    frames = ((dataset_info(demos_path)["env_args"] or {}).get("gap_rl") or {}).get("frames", "demos")
+    if frames != "demos":
+        raise ValueError(f"{demos_path}: its episodes are {frames!r} frames without an expert's actions "
+                         f"(env_args gap_rl.frames); a policy needs demos. Use it for GAP pre-training only.")
+
+
 def policy_inputs(method: str, backbone_cfg: dict, demos_path, cache_root, *, num_demos: int,
                   masks: bool = False, cameras: Sequence[str] = CAMERAS, device=None):
     """The target demos as a method trains on them, and the backbones involved.
@@ -79,6 +90,7 @@ def policy_inputs(method: str, backbone_cfg: dict, demos_path, cache_root, *, nu
     from gap_rl.methods import get_method
     from gap_rl.models.backbones.factory import backbone_from_config
 
+    require_actions(demos_path)
     if get_method(method).trains_backbone:
         bb_cfg = {**backbone_cfg, "frozen": False, "norm": "group"}
         backbones = {cam: backbone_from_config(bb_cfg) for cam in cameras}

@@ -18,7 +18,7 @@ from gap_rl.grid.stats import bootstrap_difference, wilson_interval
 
 RANDOM_BANNER = "backbone weights: RANDOM INIT — not comparable to the paper"
 
-METHOD_ORDER = ["e2e", "avgpool", "ss", "afa", "policy_pretrain", "gap"]
+METHOD_ORDER = ["e2e", "avgpool", "ss", "afa", "policy_pretrain", "gap_frozen", "gap"]
 BACKBONE_ORDER = ["resnet18", "resnet50", "efficientnet_lite0", "efficientnet_lite1", "efficientnet_lite2", "r3m", "r3m_18", "r3m_34", "r3m_50",
                   "dinov2", "dinov2_vits14", "dinov2_vitb14", "vc1", "vc1_vitb", "vc1_vitl"]
 BACKBONE_NAMES = {"r3m": "R3M", "r3m_50": "R3M", "dinov2": "DINOv2", "dinov2_vits14": "DINOv2",
@@ -80,6 +80,7 @@ def base_label(cfg: dict) -> str:
         "avgpool": f"{bb} + AvgPool",
         "afa": f"AFA ({bb})",
         "gap": f"GAP ({bb})",
+        "gap_frozen": f"GAP, adapter frozen ({bb})",
         "policy_pretrain": f"{bb} + {str(pooler or 'SS').upper()} + policy pretrain",
     }.get(m, f"{m} ({bb})")
 
