@@ -70,6 +70,18 @@ def test_gap_pretraining_loop_moves_keypoints_onto_masks(tmp_path):
     assert meta["backbone"]["provenance"]["pretrained"] is False
 
 
+def test_gap_holds_out_enough_one_frame_scenes_for_its_keypoint_report(tmp_path):
+    demos, backbone = _features(synthetic_episodes(2, 40, size=32), tmp_path)
+    scenes = [ep[t:t + 1] for ep in demos for t in range(len(ep))]  # 80 one-frame episodes
+    proxy, adapter = ProxyConfig(steps=2, batch_size=8), AdapterConfig(num_keypoints=4, hidden_channels=8)
+    meta = {"provenance": backbone.provenance}
+    held = {name: pretrain_gap(eps, ENTITIES, tmp_path / name, proxy, adapter, backbone_meta=meta)["config"]
+            ["holdout_episodes"] for name, eps in (("demos", demos), ("scenes", scenes))}
+    assert held == {"demos": 1, "scenes": 32}
+    with pytest.raises(ValueError, match="need more than 20 proxy episodes"):
+        pretrain_gap(scenes[:20], ENTITIES, tmp_path / "few", proxy, adapter, backbone_meta=meta)
+
+
 def _tiny_policy(seed=0):
     torch.manual_seed(seed)
     return build_policy("ss", cameras=CAMS, channels=64, proprio_dim=9, action_dim=7,
