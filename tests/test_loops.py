@@ -76,10 +76,10 @@ def test_gap_holds_out_enough_one_frame_scenes_for_its_keypoint_report(tmp_path)
     proxy, adapter = ProxyConfig(steps=2, batch_size=8), AdapterConfig(num_keypoints=4, hidden_channels=8)
     meta = {"provenance": backbone.provenance}
     held = {name: pretrain_gap(eps, ENTITIES, tmp_path / name, proxy, adapter, backbone_meta=meta)["config"]
-            ["holdout_episodes"] for name, eps in (("demos", demos), ("scenes", scenes))}
-    assert held == {"demos": 1, "scenes": 32}
-    with pytest.raises(ValueError, match="need more than 20 proxy episodes"):
-        pretrain_gap(scenes[:20], ENTITIES, tmp_path / "few", proxy, adapter, backbone_meta=meta)
+            ["holdout_episodes"] for name, eps in (("demos", demos), ("scenes", scenes), ("few", scenes[:20]))}
+    assert held == {"demos": 1, "scenes": 32, "few": 10}  # never more than half the episodes
+    with pytest.raises(ValueError, match="need more than 1 proxy episodes, got 1"):
+        pretrain_gap(scenes[:1], ENTITIES, tmp_path / "one", proxy, adapter, backbone_meta=meta)
 
 
 def _tiny_policy(seed=0):

@@ -59,19 +59,19 @@ def pretrain_gap(
     (keypoints, width, temperature) are the run config's sections, whose defaults are the
     grid's. The last ``holdout_episodes`` episodes are held out for the keypoint-quality
     report, and more before them while they hold fewer than ``min_holdout_frames`` frames
-    (a file of one-frame reset scenes would otherwise be scored on one frame). Saves the adapters (see :mod:`gap_rl.models.adapters.io`) in ``out_dir/adapter``
+    and are fewer than half the episodes (a file of one-frame reset scenes would otherwise
+    be scored on one frame). Saves the adapters (see :mod:`gap_rl.models.adapters.io`) in ``out_dir/adapter``
     and returns a summary with the report before and after training. The adapters are
     built on the host (the same init on every device) and train on ``device``
     (default ``"auto"``).
     """
     device = resolve_device(device)
     cameras = list(cameras)
-    while (holdout_episodes < len(episodes)
+    if len(episodes) <= holdout_episodes:
+        raise ValueError(f"need more than {holdout_episodes} proxy episodes, got {len(episodes)}")
+    while (holdout_episodes < len(episodes) // 2
            and sum(len(ep) for ep in episodes[-holdout_episodes:]) < min_holdout_frames):
         holdout_episodes += 1
-    if len(episodes) <= holdout_episodes:
-        raise ValueError(f"need more than {holdout_episodes} proxy episodes (the held-out ones hold "
-                         f"{min_holdout_frames} frames or more), got {len(episodes)}")
     train_eps, held_out = episodes[: -holdout_episodes or None], episodes[-holdout_episodes:]
     channels = train_eps[0].get((cameras[0], "features")).shape[-3]
     kwargs = dict(in_channels=channels, num_keypoints=adapter.num_keypoints, hidden_channels=adapter.hidden_channels,
