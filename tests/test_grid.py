@@ -471,7 +471,7 @@ def test_ray_launcher_local_instance(tmp_path):
 
 
 SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "curve": 2, "smoke": 2,
-           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 2, "paper": 288, "square_100": 9, "loss_ablation": 21,
+           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
@@ -566,7 +566,10 @@ def test_stack_cube_ee_scenes_is_the_stack_cube_proxy_arm_on_reset_scenes_fine_t
     (demo_frames,) = [r.config for r in load_grid("stack_cube_ee_proxy").runs
                       if r.config["proxy"]["task"] == "stack_cube_ee"]
     runs = {r.config["method"]: r.config for r in load_grid("stack_cube_ee_scenes").runs}
-    assert sorted(runs) == ["gap", "gap_frozen"]
+    assert sorted(runs) == ["gap", "gap_frozen", "ss"]
+    ss = runs.pop("ss")  # the base's proxy (unused by ss), otherwise the GAP arms' settings
+    assert {**ss, "proxy": None} == {**demo_frames, "method": "ss", "proxy": None,
+                                     "train": {**demo_frames["train"], "snapshot_at": [4000]}}
     for cfg in runs.values():
         assert cfg["proxy"] == {**demo_frames["proxy"], "frames": "resets", "num_demos": 2000}
         assert cfg["train"] == {**demo_frames["train"], "snapshot_at": [4000]}
