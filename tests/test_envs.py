@@ -187,6 +187,22 @@ def test_hold_action_of_an_absolute_target_is_the_target():
         env.close()
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("task, open_command", [("lift", -1.0), ("stack_cube_ee", 1.0), ("stack_cube", 1.0)])
+def test_still_action_keeps_the_hand_where_it_is_with_the_gripper_open(task, open_command):
+    """From a reset, the backend's still action moves the TCP under 1 cm over 10 steps for
+    delta controllers and absolute joint targets alike, with the simulator's open command."""
+    env = make_env(task, image_size=32, seed=3)
+    try:
+        td = env.reset()
+        still = env.backend.still_action()
+        assert still.shape == (TASKS[task].action_dim,) and still[-1] == open_command
+        _, travel = _tcp_travel(env, td, still, 10)
+        assert travel < 0.01, travel
+    finally:
+        env.close()
+
+
 def _table_brightness(task, seed=0):
     env = make_env(task, image_size=64, masks=False, seed=seed)
     try:

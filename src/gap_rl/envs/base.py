@@ -85,6 +85,11 @@ class Backend:
         (What a demo is padded with past its end, and what an expert sends past its plan.)"""
         raise NotImplementedError
 
+    def still_action(self) -> np.ndarray:  # pragma: no cover - interface
+        """Our action that keeps the arm where it is now, gripper open: what an expert sends
+        before it has a plan, and the one action of a reset scene."""
+        raise NotImplementedError
+
     def _checked_action(self, action: np.ndarray) -> np.ndarray:
         """``action`` as float32, or a ValueError naming the task when its shape is not
         ``[action_dim]``."""

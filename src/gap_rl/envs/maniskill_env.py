@@ -30,6 +30,8 @@ import torch
 from .base import Backend, Frame, proprio_vector
 from .tasks import TaskSpec
 
+JOINT_TARGET_MODE = "pd_joint_pos"  # the motion planner's controller: absolute arm joint targets
+
 __all__ = ["ManiSkillBackend", "LITE_ROBOT_UID", "lite_robot_uid"]
 
 LITE_ROBOT_UID = "panda_wristcam_lite"
@@ -206,6 +208,12 @@ class ManiSkillBackend(Backend):
         held = self.from_sim_action(np.zeros(self.action_dim()))  # zero delta / velocity, in our [-1, 1]
         held[-1] = last[-1]
         return held
+
+    def still_action(self) -> np.ndarray:
+        if self.control_mode == JOINT_TARGET_MODE:  # absolute joint targets: where the arm is
+            arm = self.env.agent.robot.get_qpos()[0, :7].cpu().numpy()
+            return self.from_sim_action(np.r_[arm, 1.0])
+        return self.hold_action(np.ones(self.action_dim(), dtype=np.float32))  # gripper +1: open
 
     # --------------------------------------------------------------- names
     def robot_link_names(self) -> set[str]:

@@ -200,6 +200,9 @@ class RobosuiteBackend(Backend):
         held[-1] = last[-1]
         return held
 
+    def still_action(self) -> np.ndarray:
+        return self.hold_action(np.r_[np.zeros(self.action_dim() - 1), -1.0])  # gripper -1: open
+
     # ----------------------------------------------------------------- names
     def robot_instance_names(self) -> list[str]:
         robot = self.env.robots[0]

@@ -13,9 +13,10 @@ import numpy as np
 import torch
 
 from gap_rl.envs.experts.base import Expert
+from gap_rl.envs.maniskill_env import JOINT_TARGET_MODE
 
 #: the control mode ManiSkill's motion-planning solutions emit.
-PLAN_CONTROL_MODE = "pd_joint_pos"
+PLAN_CONTROL_MODE = JOINT_TARGET_MODE
 
 _SOLVERS = {
     "StackCube-v1": "solveStackCube",
@@ -124,13 +125,10 @@ class ManiSkillMotionPlanningExpert(Expert):
 
     def _hold_still(self) -> np.ndarray:
         """Our action that keeps the arm where it is, with the plan's last gripper command
-        (open, at the current joint positions, when there is no plan)."""
+        (the backend's still action, gripper open, when there is no plan)."""
         if self.actions:
             return self.backend.hold_action(self.actions[-1])
-        if self.backend.control_mode == PLAN_CONTROL_MODE:
-            arm = self.backend.env.agent.robot.get_qpos()[0, :7].cpu().numpy()
-            return self.backend.from_sim_action(np.r_[arm, 1.0])
-        return self.backend.hold_action(np.ones(self.backend.action_dim(), dtype=np.float32))  # gripper open
+        return self.backend.still_action()
 
     def act(self, td) -> torch.Tensor:
         a = self.actions[self.i] if self.i < len(self.actions) else self._hold_still()

@@ -11,21 +11,19 @@ no policy trains on its actions (:func:`gap_rl.loops.datasets.require_actions`).
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 from gap_rl.envs.experts.base import Expert, run_episode
 
 
 class HoldStill(Expert):
-    """Commands no motion, gripper open: the one action of a scene."""
+    """Keeps the arm where it is, gripper open (``Backend.still_action``): the one action of a scene."""
 
     def reset(self, td) -> None:
         pass
 
     def act(self, td) -> torch.Tensor:
-        backend = self.env.backend
-        return torch.as_tensor(backend.hold_action(np.ones(backend.action_dim(), dtype=np.float32)))
+        return torch.as_tensor(self.env.backend.still_action())
 
 
 def run_scene(env, expert: Expert, seed: int | None = None):
