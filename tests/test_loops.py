@@ -82,11 +82,12 @@ def test_gap_holds_out_enough_one_frame_scenes_for_its_keypoint_report(tmp_path)
         pretrain_gap(scenes[:1], ENTITIES, tmp_path / "one", proxy, adapter, backbone_meta=meta)
 
 
-def _tiny_policy(seed=0):
+def _tiny_policy(seed=0, method="ss", pretrained_adapters=None):
     torch.manual_seed(seed)
-    return build_policy("ss", cameras=CAMS, channels=64, proprio_dim=9, action_dim=7,
+    return build_policy(method, cameras=CAMS, channels=64, proprio_dim=9, action_dim=7,
                         adapter_cfg={"num_keypoints": 4, "hidden_channels": 8},
-                        policy_cfg={"down_dims": (16, 32), "step_embed_dim": 16})
+                        policy_cfg={"down_dims": (16, 32), "step_embed_dim": 16},
+                        pretrained_adapters=pretrained_adapters)
 
 
 @pytest.mark.parametrize("method, adapter_trains", [("gap_frozen", False), ("gap", True)])
@@ -96,10 +97,7 @@ def test_a_frozen_gap_adapter_keeps_its_pre_trained_weights_while_the_head_learn
     episodes, _ = _features(synthetic_episodes(2, 20, size=32), tmp_path)
     torch.manual_seed(7)
     pre_trained = {c: build_adapter("keypoint", in_channels=64, num_keypoints=4, hidden_channels=8) for c in CAMS}
-    torch.manual_seed(0)
-    policy = build_policy(method, cameras=CAMS, channels=64, proprio_dim=9, action_dim=7,
-                          adapter_cfg={"num_keypoints": 4, "hidden_channels": 8},
-                          policy_cfg={"down_dims": (16, 32), "step_embed_dim": 16}, pretrained_adapters=pre_trained)
+    policy = _tiny_policy(method=method, pretrained_adapters=pre_trained)
     head_before = {k: v.clone() for k, v in policy.unet.state_dict().items()}
     cfg = TrainConfig(steps=6, batch_size=8, warmup_steps=0, lr=1e-2, ema_decay=0.5)
     trained = train_policy(episodes, policy, tmp_path / method, cfg)["ema_policy"]
