@@ -471,7 +471,7 @@ def test_ray_launcher_local_instance(tmp_path):
 
 
 SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "curve": 2, "smoke": 2,
-           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "paper": 288, "square_100": 9, "loss_ablation": 21,
+           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
@@ -575,6 +575,17 @@ def test_stack_cube_ee_scenes_is_the_stack_cube_proxy_arm_on_reset_scenes_fine_t
         assert cfg["train"] == {**demo_frames["train"], "snapshot_at": [4000]}
     assert {**runs["gap"], "proxy": demo_frames["proxy"], "train": demo_frames["train"]} == demo_frames
     assert {**runs["gap_frozen"], "method": "gap"} == runs["gap"]
+
+
+def test_stack_cube_ee_scenes_3seeds_adds_seeds_to_the_scenes_grids_gap_and_ss_runs():
+    scenes, more = load_grid("stack_cube_ee_scenes"), load_grid("stack_cube_ee_scenes_3seeds")
+    assert more.name == scenes.name  # the same results folder: seed 0 is not trained again
+    seed0 = {r.id: r.config for r in scenes.runs if r.config["method"] in ("gap", "ss")}
+    assert {r.id: r.config for r in more.runs if r.config["seed"] == 0} == seed0
+    by_seed = {}
+    for r in more.runs:  # seed by seed, so that a cut-off run leaves whole GAP/SS pairs
+        by_seed.setdefault(r.config["seed"], []).append(r.config["method"])
+    assert list(by_seed.items()) == [(0, ["gap", "ss"]), (1, ["gap", "ss"]), (2, ["gap", "ss"])]
 
 
 @pytest.mark.parametrize("grid, reference, moved", [

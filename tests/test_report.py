@@ -141,6 +141,19 @@ def test_ablation_rows_are_told_apart_and_matched(tmp_path):
     assert "- `missing-run`" in (root / "report" / "report.md").read_text()
 
 
+def test_row_labels_give_proxy_settings_only_to_methods_that_read_them(tmp_path):
+    """GAP arms on two proxies beside an SS run: SS's (unused) proxy is not in its label."""
+    root = tmp_path / "proxies"
+    write_result(root, make_cfg("can", "ss", "vc1", 30, 0), 0.3)
+    for task in ("lift", "stack_cube"):
+        write_result(root, make_cfg("can", "gap", "vc1", 30, 0, proxy={"task": task}), 0.4)
+    write_result(root, make_cfg("can", "gap_frozen", "vc1", 30, 0, proxy={"task": "lift"}), 0.2)
+    (block,) = build_tables(results_of(root))
+    assert sorted(r.label for r in block.rows) == [
+        "GAP (VC-1) [proxy lift]", "GAP (VC-1) [proxy stack_cube]",
+        "GAP, adapter frozen (VC-1) [proxy lift]", "VC-1 + SS"]
+
+
 def test_failed_and_stale_runs_are_listed(tmp_path):
     root = tmp_path / "g"
     good = write_result(root, make_cfg("can", "gap", "vc1", 15, 0), 0.5)

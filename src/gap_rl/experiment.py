@@ -75,7 +75,7 @@ def validate_run(cfg: dict) -> None:
     if weights not in (None, "pretrained") and not Path(weights).is_file():
         raise ValueError(f"run config 'weights': checkpoint file {weights} does not exist")
     method = METHODS[cfg["method"]]
-    if method.init_from:
+    if method.reads_proxy:
         proxy = cfg["proxy"]
         if proxy["task"] not in TASKS:
             raise ValueError(f"run config 'proxy.task': unknown task {proxy['task']!r}")

@@ -20,12 +20,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from torch import nn
+if TYPE_CHECKING:  # the method table itself stays torch-free: grid reports read it
+    from torch import nn
 
-from gap_rl.models.adapters.io import build_adapter
-from gap_rl.models.backbones import Backbone
-from gap_rl.policy import DiffusionPolicy, EndToEndEncoder, build_diffusion_policy
+    from gap_rl.models.backbones import Backbone
+    from gap_rl.policy import DiffusionPolicy
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,11 @@ class Method:
     init_from: str | None = None  # the shared artefact whose adapter initialises the pooler
     trains_backbone: bool = False
     trains_pooler: bool = True  # False: the pooler keeps its initial (pre-trained) weights
+
+    @property
+    def reads_proxy(self) -> bool:
+        """Whether the run's ``proxy`` settings change what it computes."""
+        return self.init_from is not None
 
     def pooler_kind(self, adapter_cfg: Mapping) -> str:
         return self.pooler or POOLER_CHOICES[adapter_cfg.get("pooler", "ss")]
@@ -102,6 +108,9 @@ def build_policy(
     pretrained_adapters: Mapping[str, nn.Module] | None = None,
 ) -> DiffusionPolicy:
     """The policy of ``method``; ``pretrained_adapters`` initialise gap / policy_pretrain."""
+    from gap_rl.models.adapters.io import build_adapter
+    from gap_rl.policy import EndToEndEncoder, build_diffusion_policy
+
     m = get_method(method)
     kind = m.pooler_kind(adapter_cfg)
     kwargs = pooler_kwargs(kind, channels, adapter_cfg)

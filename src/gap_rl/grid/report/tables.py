@@ -14,6 +14,7 @@ from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 
 from gap_rl.grid.spec import canonical_json, get_path, matches
+from gap_rl.methods import METHODS
 from gap_rl.grid.stats import bootstrap_difference, wilson_interval
 
 RANDOM_BANNER = "backbone weights: RANDOM INIT — not comparable to the paper"
@@ -95,8 +96,17 @@ def _fmt_value(path: str, v) -> str:
     return f"{path.split('.')[-1]}={v}"
 
 
+def _tells_apart(cfg: dict, path: str) -> bool:
+    """Whether ``path`` belongs in ``cfg``'s row label: not the method or backbone (the
+    base label says them), and no ``proxy.*`` setting of a method that never reads it."""
+    if path in ("method", "backbone"):
+        return False
+    method = METHODS.get(cfg.get("method"))
+    return not (path.startswith("proxy.") and method is not None and not method.reads_proxy)
+
+
 def row_label(cfg: dict, paths: list[str]) -> str:
-    extra = [_fmt_value(p, get_path(cfg, p, None)) for p in paths if p not in ("method", "backbone")]
+    extra = [_fmt_value(p, get_path(cfg, p, None)) for p in paths if _tells_apart(cfg, p)]
     return base_label(cfg) + (f" [{', '.join(extra)}]" if extra else "")
 
 
