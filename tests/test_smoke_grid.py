@@ -54,3 +54,17 @@ def test_smoke_grid_runs_reports_and_skips_on_rerun(tmp_path):
     second = run_grid(tmp_path)
     assert second.returncode == 0
     assert "0 run(s) finished, 2 skipped" in second.stdout + second.stderr
+    # one more held-out episode for each finished policy, through the real evaluation
+    more = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "more_episodes.py"), "--grid", "smoke", "--total", "3",
+         "--results-root", str(tmp_path / "results"), "--no-progress"],
+        capture_output=True, text=True, timeout=900, cwd=ROOT)
+    assert more.returncode == 0, more.stdout[-3000:] + more.stderr[-3000:]
+    for path in results:
+        (added,) = sorted((path.parent / "more_episodes").glob("*.json"))
+        record = json.loads(added.read_text())
+        first_seed = json.loads(path.read_text())["seeds"]["eval_seed"] + 2
+        assert added.name == f"eval_s{first_seed:07d}.json" and record["seeds"] == [first_seed]
+        assert record["policy"].endswith(f"{path.parent.name}/policy")
+    report = (tmp_path / "results" / "smoke" / "report" / "report.md").read_text()
+    assert "2 run(s) were evaluated on more held-out episodes" in report and "/3 | 1 |" in report

@@ -217,6 +217,59 @@ def _pretrain_policy_artifact(c: dict, demos_path: Path, out: Path, shared_dir: 
     })
 
 
+def evaluate_once(cfg: dict, policy_dir: Path, eval_file: Path, *, device, episodes: int, seed: int) -> dict:
+    """Evaluate the policy saved in ``policy_dir`` with the run's evaluation settings on
+    ``episodes`` episodes from env seed ``seed``, unless ``eval_file`` holds its result.
+
+    The evaluation runs in a fresh process (``python -m gap_rl.evaluate``), so that no
+    state of the training process can reach it. (The 0% evaluations that led to this
+    were garbage frames from a garbage-collected robosuite render context, in fresh
+    processes too; fixed in gap_rl.envs.robosuite_env, see docs/results/default.)
+    """
+    if eval_file.is_file():
+        return json.loads(eval_file.read_text())
+    ev = cfg["eval"]
+    t0 = time.perf_counter()
+    cmd = [sys.executable, "-m", "gap_rl.evaluate", "--policy", str(policy_dir), "--task", cfg["task"],
+           "--episodes", str(episodes), "--seed", str(seed),
+           "--image-size", str(cfg["data"]["image_size"]), "--inference-steps", str(ev["num_inference_steps"]),
+           "--execute", str(cfg["policy"]["execute"]), "--num-envs", str(ev["num_envs"]),
+           "--device", str(device), "--out", str(eval_file)]
+    if ev["parallel_envs"]:
+        cmd.append("--parallel-envs")
+    if not ev["render_only_read_frames"]:
+        cmd.append("--render-every-frame")
+    if ev["max_episode_steps"] is not None:
+        cmd += ["--max-episode-steps", str(ev["max_episode_steps"])]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0 or not eval_file.is_file():
+        raise RuntimeError(f"evaluation of {policy_dir} failed (exit {done.returncode}):\n{done.stderr[-3000:]}")
+    result = json.loads(eval_file.read_text())
+    result["seconds"] = time.perf_counter() - t0
+    atomic_write_json(eval_file, result)
+    return result
+
+
+def evaluate_more_episodes(cfg: dict, run_dir: Path, episodes: int) -> Path:
+    """Evaluate a finished run's final policy on the ``episodes`` held-out seeds after
+    every one it has seen, with its own evaluation settings; returns the new file
+    (``<run_dir>/more_episodes/eval_s<first seed>.json``, see :mod:`gap_rl.grid.episodes`)."""
+    from gap_rl.grid.episodes import more_episodes_path, next_seed
+
+    if episodes < 1:
+        raise ValueError(f"episodes: expected a positive count, got {episodes}")
+    cfg = with_defaults(cfg)
+    run_dir = Path(run_dir)
+    result_file = run_dir / "result.json"
+    if not result_file.is_file():
+        raise FileNotFoundError(f"{result_file}: the run has not finished; nothing to evaluate further")
+    seed = next_seed(json.loads(result_file.read_text()), run_dir)
+    out = more_episodes_path(run_dir, seed)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    evaluate_once(cfg, run_dir / "policy", out, device=resolve_device(cfg["device"]), episodes=episodes, seed=seed)
+    return out
+
+
 def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     """Train and evaluate one run; returns its metrics (see the module docstring).
 
@@ -283,38 +336,8 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
         keypoints["after_finetune"] = keypoint_quality(trained.encoder.poolers, episodes[-1:], CAMERAS, entities)
 
     ev = cfg["eval"]
-
-    def evaluate_once(policy_dir: Path, eval_file: Path) -> dict:
-        """Evaluate the policy saved in ``policy_dir`` unless ``eval_file`` holds its result.
-
-        The evaluation runs in a fresh process (``python -m gap_rl.evaluate``), so that no
-        state of the training process can reach it. (The 0% evaluations that led to this
-        were garbage frames from a garbage-collected robosuite render context, in fresh
-        processes too; fixed in gap_rl.envs.robosuite_env, see docs/results/default.)
-        """
-        if eval_file.is_file():
-            return json.loads(eval_file.read_text())
-        t2 = time.perf_counter()
-        cmd = [sys.executable, "-m", "gap_rl.evaluate", "--policy", str(policy_dir), "--task", cfg["task"],
-               "--episodes", str(ev["episodes"]), "--seed", str(ev["seed"]),
-               "--image-size", str(cfg["data"]["image_size"]), "--inference-steps", str(ev["num_inference_steps"]),
-               "--execute", str(cfg["policy"]["execute"]), "--num-envs", str(ev["num_envs"]),
-               "--device", str(device), "--out", str(eval_file)]
-        if ev["parallel_envs"]:
-            cmd.append("--parallel-envs")
-        if not ev["render_only_read_frames"]:
-            cmd.append("--render-every-frame")
-        if ev["max_episode_steps"] is not None:
-            cmd += ["--max-episode-steps", str(ev["max_episode_steps"])]
-        done = subprocess.run(cmd, capture_output=True, text=True)
-        if done.returncode != 0 or not eval_file.is_file():
-            raise RuntimeError(f"evaluation of {policy_dir} failed (exit {done.returncode}):\n{done.stderr[-3000:]}")
-        result = json.loads(eval_file.read_text())
-        result["seconds"] = time.perf_counter() - t2
-        atomic_write_json(eval_file, result)
-        return result
-
-    evaluation = evaluate_once(run_dir / "policy", run_dir / "eval.json")
+    evaluation = evaluate_once(cfg, run_dir / "policy", run_dir / "eval.json", device=device,
+                               episodes=ev["episodes"], seed=ev["seed"])
     # the training-steps curve: the same evaluation of the EMA snapshots kept on the way
     curve = []
     meta = json.loads((run_dir / "policy" / "policy.json").read_text())
@@ -323,7 +346,8 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
         if not (snap_dir / "policy.json").is_file():
             snap = load_policy_weights(snapshot_path(run_dir, step), load_policy(run_dir / "policy")[0])
             save_policy(snap_dir, snap, {**meta, "snapshot_step": step})
-        res = evaluate_once(snap_dir, run_dir / f"eval_step_{step:07d}.json")
+        res = evaluate_once(cfg, snap_dir, run_dir / f"eval_step_{step:07d}.json", device=device,
+                            episodes=ev["episodes"], seed=ev["seed"])
         curve.append({"step": step, **{k: res[k] for k in ("successes", "episodes", "success_rate")}})
     curve.append({"step": steps, **{k: evaluation[k] for k in ("successes", "episodes", "success_rate")}})
     timings["eval_s"] = evaluation.get("seconds")

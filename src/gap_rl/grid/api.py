@@ -57,6 +57,7 @@ lazy_validate_run = _lazy("validate_run")
 lazy_shared_artifacts = _lazy("shared_artifacts")
 lazy_build_artifact = _lazy("build_artifact")
 lazy_run_experiment = _lazy("run_experiment")
+lazy_evaluate_more_episodes = _lazy("evaluate_more_episodes")  # bench/more_episodes.py, not a grid stage
 
 
 def real_api() -> ExperimentAPI:

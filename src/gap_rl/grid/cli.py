@@ -10,7 +10,7 @@ from gap_rl.grid.api import ApiUnavailable, load_api, real_api_available
 from gap_rl.devices import DeviceError, check_device_name
 from gap_rl.grid.spec import GridError, filter_runs, load_grid, parse_filters, with_where
 
-__all__ = ["run_main", "report_main"]
+__all__ = ["run_main", "report_main", "more_episodes_main"]
 
 
 def _run_parser() -> argparse.ArgumentParser:
@@ -142,3 +142,55 @@ def report_main(argv: list[str] | None = None) -> int:
     for f in rep["files"]:
         print(f"  wrote {f}")
     return 0
+
+
+def more_episodes_main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="bench/more_episodes.py",
+        description="Evaluate a grid's finished runs' final policies on more held-out episodes (the seeds "
+                    "after those already evaluated, the run's own evaluation settings), then report. "
+                    "Resumable: each run is topped up to --total episodes in all.")
+    p.add_argument("--grid", required=True, help="grid name (configs/grids/<name>.yaml) or path to a grid file")
+    p.add_argument("--total", type=int, required=True,
+                   help="episodes each finished run should have in all (the grid's evaluation included)")
+    p.add_argument("--only", action="append", default=[], metavar="KEY=VALUE", help="as in bench/run.py")
+    p.add_argument("--workers", type=int, default=None, help="evaluations at once, each in its own process")
+    p.add_argument("--results-root", type=Path, default=Path("results"))
+    p.add_argument("--device", default=None, help="evaluate on this device ('auto', 'cpu', 'cuda', 'cuda:N')")
+    p.add_argument("--no-report", action="store_true")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    try:
+        grid = load_grid(args.grid)
+        runs = filter_runs(grid.runs, parse_filters(args.only))
+        if args.device is not None:
+            runs = with_where(runs, device=check_device_name(args.device))
+    except (GridError, DeviceError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    results_dir = args.results_root / grid.name
+
+    from gap_rl.grid.episodes import EpisodeError
+    from gap_rl.grid.launchers import make_launcher
+    from gap_rl.grid.more_episodes import add_episodes, plan_more_episodes
+
+    try:
+        todo, unfinished = plan_more_episodes(runs, results_dir, args.total)
+        launcher = make_launcher("local", workers=args.workers)
+    except (EpisodeError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    for rid in unfinished:
+        print(f"  not finished, skipped: {rid}")
+    print(f"grid {grid.name}: {len(todo)} run(s) to top up to {args.total} episodes, "
+          f"{len(runs) - len(todo) - len(unfinished)} already there")
+    records = add_episodes(todo, results_dir, launcher, progress=not args.no_progress)
+    failed = [r for r in records if r["status"] != "ok"]
+    for r in records:
+        print(f"  {r['run_id']}: " + (r["file"] if r["status"] == "ok" else f"FAILED {r.get('error', '')[:500]}"))
+    if not args.no_report:
+        from gap_rl.grid.report import make_report
+
+        make_report(results_dir)
+        print(f"report: {results_dir / 'report' / 'report.md'}")
+    return 1 if failed else 0

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import yaml
 
+from gap_rl.grid.episodes import pooled_episodes
 from gap_rl.grid.spec import REPO_ROOT
 
 
@@ -41,6 +42,8 @@ def load_results(results_dir: Path) -> Results:
                 stale.append(d.name)
             continue
         if isinstance(res, dict) and res.get("status") == "ok":
+            success, seeds, added = pooled_episodes(res, d)
+            res["episodes_pooled"] = {"success": success, "seeds": seeds, "added_files": [str(p) for p in added]}
             results.append(res)
             seen.add(d.name)
             continue

@@ -90,6 +90,12 @@ def render_markdown(res: Results, blocks, banner: bool, title: str) -> str:
     out.append(f"{len(res.results)} finished run(s), {len(res.failed)} failed, {len(res.missing)} not run yet.")
     if res.stale:
         out.append(f"{len(res.stale)} result folder(s) from older versions of this grid were ignored.")
+    added = [r for r in res.results if (r.get("episodes_pooled") or {}).get("added_files")]
+    if added:
+        totals = sorted({len(r["episodes_pooled"]["seeds"]) for r in added})
+        out.append(f"{len(added)} run(s) were evaluated on more held-out episodes after the grid's evaluation "
+                   f"(`bench/more_episodes.py`; {' or '.join(map(str, totals))} episodes each in all); "
+                   "every rate and interval below pools them.")
     out.append("")
     encoders = sorted({backbone_description(r) for r in res.results})
     if encoders:

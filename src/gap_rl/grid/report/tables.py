@@ -172,6 +172,17 @@ def _paper_value(cfg, task, n, paper: dict, tables: list[str] | None):
     return None
 
 
+def _episodes(r: dict) -> tuple[list[bool], list]:
+    """The run's episode outcomes and env seeds: pooled with any added later when the
+    results folder was loaded (``episodes_pooled``), else its grid evaluation's."""
+    if "episodes_pooled" in r:
+        return r["episodes_pooled"]["success"], r["episodes_pooled"]["seeds"]
+    evaluation = (r.get("metrics") or {}).get("evaluation") or {}
+    if evaluation.get("episode_success") is None:
+        return [], []
+    return [bool(e) for e in evaluation["episode_success"]], evaluation.get("seeds")
+
+
 def build_tables(results: list[dict], paper: dict | None = None, paper_tables: list[str] | None = None) -> list[Block]:
     paper = paper or {}
     paths = row_paths(results)
@@ -191,12 +202,12 @@ def build_tables(results: list[dict], paper: dict | None = None, paper_tables: l
                 n = r["config"]["num_demos"]
                 columns.add(n)
                 cell = cells.setdefault(n, Cell(values=[], seeds=[]))
-                cell.values.append(float(r["success_rate"]))
                 cell.seeds.append(r["config"].get("seed"))
-                evaluation = (r.get("metrics") or {}).get("evaluation") or {}
-                if evaluation.get("episode_success") is not None:
-                    cell.outcomes.append([bool(e) for e in evaluation["episode_success"]])
-                    cell.episode_seeds.append(evaluation.get("seeds"))
+                success, episode_seeds = _episodes(r)
+                cell.values.append(sum(success) / len(success) if success else float(r["success_rate"]))
+                if success:
+                    cell.outcomes.append(success)
+                    cell.episode_seeds.append(episode_seeds)
             rep = sorted(rs, key=lambda r: str(r["config"].get("seed")))[0]["config"]
             for n, cell in cells.items():
                 cell.paper = _paper_value(rep, task, n, paper, paper_tables)

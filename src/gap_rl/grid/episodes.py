@@ -1,0 +1,81 @@
+"""A finished run's held-out episodes: the grid's evaluation plus any added later.
+
+A run's ``result.json`` holds the evaluation the grid ran (``eval.episodes`` episodes from
+``eval.seed`` on). ``bench/more_episodes.py`` evaluates the same final policy on the
+seeds that follow and stores each batch as ``<run-id>/more_episodes/eval_s<seed>.json``
+(the file ``gap-evaluate --out`` writes). This module owns that folder: where the next
+batch starts, and the pooled outcomes the report reads. Added episodes never change the
+run's id or its ``result.json``; the report says how many each run has.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+MORE_EPISODES_DIR = "more_episodes"
+
+__all__ = ["MORE_EPISODES_DIR", "EpisodeError", "more_episode_files", "more_episodes_path", "next_seed",
+           "pooled_episodes"]
+
+
+class EpisodeError(ValueError):
+    """An added evaluation that does not belong to its run or repeats its episodes."""
+
+
+def more_episode_files(run_dir: Path) -> list[Path]:
+    folder = Path(run_dir) / MORE_EPISODES_DIR
+    return sorted(folder.glob("eval_s*.json")) if folder.is_dir() else []
+
+
+def more_episodes_path(run_dir: Path, first_seed: int) -> Path:
+    return Path(run_dir) / MORE_EPISODES_DIR / f"eval_s{first_seed:07d}.json"
+
+
+def _episodes(record: dict, where: str) -> tuple[list[bool], list[int]]:
+    success, seeds = record.get("episode_success"), record.get("seeds")
+    if not isinstance(success, list) or not isinstance(seeds, list) or len(success) != len(seeds):
+        raise EpisodeError(f"{where}: expected lists 'episode_success' and 'seeds' of the same length, got "
+                           f"{type(success).__name__} and {type(seeds).__name__}")
+    return [bool(s) for s in success], [int(s) for s in seeds]
+
+
+def _read_more(path: Path, run_id: str) -> dict:
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise EpisodeError(f"{path}: not a readable evaluation file ({e})") from e
+    policy = Path(str(record.get("policy", "")))
+    if (policy.parent.name, policy.name) != (run_id, "policy"):
+        raise EpisodeError(f"{path}: evaluates policy {record.get('policy')!r}, expected this run's "
+                           f"'{run_id}/policy'")
+    return record
+
+
+def pooled_episodes(result: dict, run_dir: Path) -> tuple[list[bool], list[int], list[Path]]:
+    """The run's episodes, the grid's first: (successes, env seeds, added files).
+
+    Raises :class:`EpisodeError` when an added file evaluates another policy or repeats
+    an episode seed.
+    """
+    evaluation = (result.get("metrics") or {}).get("evaluation") or {}
+    run_id = result.get("run_id") or Path(run_dir).name
+    if evaluation.get("episode_success") is None:
+        return [], [], []
+    success, seeds = _episodes(evaluation, f"{Path(run_dir) / 'result.json'} metrics.evaluation")
+    files = more_episode_files(run_dir)
+    for path in files:
+        more_success, more_seeds = _episodes(_read_more(path, run_id), str(path))
+        repeated = sorted(set(more_seeds) & set(seeds))
+        if repeated:
+            raise EpisodeError(f"{path}: episode seed {repeated[0]} is already evaluated for run {run_id}")
+        success, seeds = success + more_success, seeds + more_seeds
+    return success, seeds, files
+
+
+def next_seed(result: dict, run_dir: Path) -> int:
+    """The first env seed after every episode the run has been evaluated on."""
+    _, seeds, _ = pooled_episodes(result, run_dir)
+    if not seeds:
+        raise EpisodeError(f"{Path(run_dir) / 'result.json'}: the run's evaluation lists no episodes")
+    return max(seeds) + 1
