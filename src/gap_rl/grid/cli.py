@@ -44,21 +44,26 @@ def _run_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _selected_runs(args) -> tuple:
+    """``--grid``'s grid and its runs, kept by ``--only`` and placed by ``--device``."""
+    grid = load_grid(args.grid)
+    runs = filter_runs(grid.runs, parse_filters(args.only))
+    if not runs:
+        raise GridError(f"grid {grid.name}: no run matches the --only filters")
+    if args.device is not None:
+        runs = with_where(runs, device=check_device_name(args.device))
+    return grid, runs
+
+
 def run_main(argv: list[str] | None = None) -> int:
     args = _run_parser().parse_args(argv)
     try:
-        grid = load_grid(args.grid)
-        runs = filter_runs(grid.runs, parse_filters(args.only))
-        if args.device is not None:
-            runs = with_where(runs, device=check_device_name(args.device))
+        grid, runs = _selected_runs(args)
     except (GridError, DeviceError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     results_dir = args.results_root / grid.name
     shared_dir = args.shared_dir or args.results_root / "_shared"
-    if not runs:
-        print(f"grid {grid.name}: no run matches the --only filters", file=sys.stderr)
-        return 2
 
     from gap_rl.grid.runner import execute_plan, format_plan, make_plan, run_status
 
@@ -161,10 +166,7 @@ def more_episodes_main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     try:
-        grid = load_grid(args.grid)
-        runs = filter_runs(grid.runs, parse_filters(args.only))
-        if args.device is not None:
-            runs = with_where(runs, device=check_device_name(args.device))
+        grid, runs = _selected_runs(args)
     except (GridError, DeviceError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
