@@ -49,7 +49,8 @@ def _evaluate_task(evaluate: Callable, cfg: dict, run_dir: str, episodes: int) -
 
 def add_episodes(todo: list[tuple[Run, int]], results_dir: Path, launcher,
                  evaluate: Callable = lazy_evaluate_more_episodes, progress: bool = True) -> list[dict]:
-    """Run ``todo`` (from :func:`plan_more_episodes`) on ``launcher``; one record per run.
+    """Run ``todo`` (from :func:`plan_more_episodes`) on ``launcher``, then close it; one
+    record per run.
 
     ``evaluate(cfg, run_dir, episodes) -> file`` must be picklable for a process launcher.
     """
