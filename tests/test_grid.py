@@ -471,7 +471,7 @@ def test_ray_launcher_local_instance(tmp_path):
 
 
 SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "curve": 2, "smoke": 2,
-           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "paper": 288, "square_100": 9, "loss_ablation": 21,
+           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_16k": 2, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
@@ -586,6 +586,18 @@ def test_stack_cube_ee_scenes_3seeds_adds_seeds_to_the_scenes_grids_gap_and_ss_r
     for r in more.runs:  # seed by seed, so that a cut-off run leaves whole GAP/SS pairs
         by_seed.setdefault(r.config["seed"], []).append(r.config["method"])
     assert list(by_seed.items()) == [(0, ["gap", "ss"]), (1, ["gap", "ss"]), (2, ["gap", "ss"])]
+
+
+def test_stack_cube_ee_scenes_16k_is_seed_0_of_the_3seeds_grid_through_the_whole_schedule():
+    ref = {r.config["method"]: r.config for r in load_grid("stack_cube_ee_scenes_3seeds").runs
+           if r.config["seed"] == 0}
+    runs = {r.config["method"]: r.config for r in load_grid("stack_cube_ee_scenes_16k").runs}
+    assert sorted(runs) == ["gap", "ss"]
+    for method, cfg in runs.items():
+        train = cfg["train"]
+        assert train["steps"] == train["schedule_steps"] == 16000 and train["snapshot_at"] == [4000, 8000, 12000]
+        assert {**cfg, "train": ref[method]["train"]} == ref[method]
+        assert {**train, "steps": 8000, "snapshot_at": [4000]} == ref[method]["train"]
 
 
 @pytest.mark.parametrize("grid, reference, moved", [
