@@ -79,6 +79,16 @@ def test_an_added_file_without_matching_outcome_and_seed_lists_is_refused(tmp_pa
         pooled_episodes(_result(tmp_path, run), tmp_path / run.id)
 
 
+def test_added_episodes_of_a_run_without_per_episode_outcomes_are_refused(tmp_path):
+    run = _finished_run(tmp_path, _cfg("gap"), [True, False, False, False])
+    result = _result(tmp_path, run)
+    del result["metrics"]["evaluation"]
+    assert pooled_episodes(result, tmp_path / run.id)[0] == []  # nothing added: nothing to pool
+    _add(tmp_path, run, 104, [True])
+    with pytest.raises(EpisodeError, match="lists no per-episode outcomes"):
+        pooled_episodes(result, tmp_path / run.id)
+
+
 def _fake_evaluate(cfg: dict, run_dir: Path, episodes: int) -> Path:
     """Stands in for gap_rl.experiment.evaluate_more_episodes: every other episode succeeds."""
     first = next_seed(json.loads((run_dir / "result.json").read_text()), run_dir)

@@ -60,10 +60,13 @@ def pooled_episodes(result: dict, run_dir: Path) -> tuple[list[bool], list[int],
     """
     evaluation = (result.get("metrics") or {}).get("evaluation") or {}
     run_id = result.get("run_id") or Path(run_dir).name
+    files = more_episode_files(run_dir)
     if evaluation.get("episode_success") is None:
+        if files:
+            raise EpisodeError(f"{files[0]}: run {run_id}'s result.json lists no per-episode outcomes, so added "
+                               "episodes cannot be pooled with its evaluation")
         return [], [], []
     success, seeds = _episodes(evaluation, f"{Path(run_dir) / 'result.json'} metrics.evaluation")
-    files = more_episode_files(run_dir)
     for path in files:
         more_success, more_seeds = _episodes(_read_more(path, run_id), str(path))
         repeated = sorted(set(more_seeds) & set(seeds))
