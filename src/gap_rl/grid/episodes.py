@@ -15,8 +15,8 @@ from pathlib import Path
 
 MORE_EPISODES_DIR = "more_episodes"
 
-__all__ = ["MORE_EPISODES_DIR", "EpisodeError", "more_episode_files", "more_episodes_path", "next_seed",
-           "pooled_episodes"]
+__all__ = ["MORE_EPISODES_DIR", "EpisodeError", "evaluated_episodes", "more_episode_files", "more_episodes_path",
+           "next_seed", "pooled_episodes"]
 
 
 class EpisodeError(ValueError):
@@ -52,21 +52,32 @@ def _read_more(path: Path, run_id: str) -> dict:
     return record
 
 
-def pooled_episodes(result: dict, run_dir: Path) -> tuple[list[bool], list[int], list[Path]]:
-    """The run's episodes, the grid's first: (successes, env seeds, added files).
+def evaluated_episodes(result: dict) -> tuple[list[bool], list[int] | None]:
+    """The grid's own evaluation of the run: its outcomes (``[]`` when it recorded none) and
+    their env seeds (``None`` when not recorded)."""
+    evaluation = (result.get("metrics") or {}).get("evaluation") or {}
+    if evaluation.get("episode_success") is None:
+        return [], None
+    seeds = evaluation.get("seeds")
+    return [bool(e) for e in evaluation["episode_success"]], None if seeds is None else [int(s) for s in seeds]
+
+
+def pooled_episodes(result: dict, run_dir: Path) -> tuple[list[bool], list[int] | None, list[Path]]:
+    """The run's episodes, the grid's first: (successes, env seeds, added files); without
+    added files, :func:`evaluated_episodes`.
 
     Raises :class:`EpisodeError` when an added file evaluates another policy or repeats
-    an episode seed.
+    an episode seed, or when the run's own evaluation lacks the outcomes or seeds to pool with.
     """
-    evaluation = (result.get("metrics") or {}).get("evaluation") or {}
     run_id = result.get("run_id") or Path(run_dir).name
     files = more_episode_files(run_dir)
-    if evaluation.get("episode_success") is None:
-        if files:
-            raise EpisodeError(f"{files[0]}: run {run_id}'s result.json lists no per-episode outcomes, so added "
-                               "episodes cannot be pooled with its evaluation")
-        return [], [], []
-    success, seeds = _episodes(evaluation, f"{Path(run_dir) / 'result.json'} metrics.evaluation")
+    success, seeds = evaluated_episodes(result)
+    if not files:
+        return success, seeds, []
+    if not success:
+        raise EpisodeError(f"{files[0]}: run {run_id}'s result.json lists no per-episode outcomes, so added "
+                           "episodes cannot be pooled with its evaluation")
+    success, seeds = _episodes(result["metrics"]["evaluation"], f"{Path(run_dir) / 'result.json'} metrics.evaluation")
     for path in files:
         more_success, more_seeds = _episodes(_read_more(path, run_id), str(path))
         repeated = sorted(set(more_seeds) & set(seeds))

@@ -32,9 +32,9 @@ def plan_more_episodes(runs: list[Run], results_dir: Path, total: int) -> tuple[
             unfinished.append(run.id)
             continue
         run_dir = results_dir / run.id
-        _, seeds, _ = pooled_episodes(json.loads((run_dir / "result.json").read_text()), run_dir)
-        if len(seeds) < total:
-            todo.append((run, total - len(seeds)))
+        success, _, _ = pooled_episodes(json.loads((run_dir / "result.json").read_text()), run_dir)
+        if len(success) < total:
+            todo.append((run, total - len(success)))
     return todo, unfinished
 
 

@@ -13,9 +13,10 @@ import statistics
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 
+from gap_rl.grid.episodes import evaluated_episodes
 from gap_rl.grid.spec import canonical_json, get_path, matches
-from gap_rl.methods import METHODS
 from gap_rl.grid.stats import bootstrap_difference, wilson_interval
+from gap_rl.methods import METHODS
 
 RANDOM_BANNER = "backbone weights: RANDOM INIT — not comparable to the paper"
 
@@ -172,15 +173,12 @@ def _paper_value(cfg, task, n, paper: dict, tables: list[str] | None):
     return None
 
 
-def _episodes(r: dict) -> tuple[list[bool], list]:
+def _episodes(r: dict) -> tuple[list[bool], list | None]:
     """The run's episode outcomes and env seeds: pooled with any added later when the
     results folder was loaded (``episodes_pooled``), else its grid evaluation's."""
     if "episodes_pooled" in r:
         return r["episodes_pooled"]["success"], r["episodes_pooled"]["seeds"]
-    evaluation = (r.get("metrics") or {}).get("evaluation") or {}
-    if evaluation.get("episode_success") is None:
-        return [], []
-    return [bool(e) for e in evaluation["episode_success"]], evaluation.get("seeds")
+    return evaluated_episodes(r)
 
 
 def build_tables(results: list[dict], paper: dict | None = None, paper_tables: list[str] | None = None) -> list[Block]:
