@@ -471,7 +471,7 @@ def test_ray_launcher_local_instance(tmp_path):
 
 
 SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "curve": 2, "smoke": 2,
-           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_16k": 2, "paper": 288, "square_100": 9, "loss_ablation": 21,
+           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
@@ -577,15 +577,21 @@ def test_stack_cube_ee_scenes_is_the_stack_cube_proxy_arm_on_reset_scenes_fine_t
     assert {**runs["gap_frozen"], "method": "gap"} == runs["gap"]
 
 
-def test_stack_cube_ee_scenes_3seeds_adds_seeds_to_the_scenes_grids_gap_and_ss_runs():
-    scenes, more = load_grid("stack_cube_ee_scenes"), load_grid("stack_cube_ee_scenes_3seeds")
-    assert more.name == scenes.name  # the same results folder: seed 0 is not trained again
-    seed0 = {r.id: r.config for r in scenes.runs if r.config["method"] in ("gap", "ss")}
-    assert {r.id: r.config for r in more.runs if r.config["seed"] == 0} == seed0
+@pytest.mark.parametrize("grid, reference, seeds", [
+    ("stack_cube_ee_scenes_3seeds", "stack_cube_ee_scenes", [0, 1, 2]),
+    ("stack_cube_ee_scenes_5seeds", "stack_cube_ee_scenes_3seeds", [0, 1, 2, 3, 4]),
+])
+def test_stack_cube_ee_scenes_seed_grids_add_seeds_to_the_gap_and_ss_runs(grid, reference, seeds):
+    ref, more = load_grid(reference), load_grid(grid)
+    assert more.name == ref.name  # the same results folder: the reference's seeds are not trained again
+    reused = {r.id: r.config for r in ref.runs if r.config["method"] in ("gap", "ss")}
+    assert {r.id: r.config for r in more.runs if r.id in reused} == reused
+    assert {r.config["seed"] for r in more.runs if r.id not in reused}.isdisjoint(
+        {c["seed"] for c in reused.values()})
     by_seed = {}
     for r in more.runs:  # seed by seed, so that a cut-off run leaves whole GAP/SS pairs
         by_seed.setdefault(r.config["seed"], []).append(r.config["method"])
-    assert list(by_seed.items()) == [(0, ["gap", "ss"]), (1, ["gap", "ss"]), (2, ["gap", "ss"])]
+    assert list(by_seed.items()) == [(s, ["gap", "ss"]) for s in seeds]
 
 
 def test_stack_cube_ee_scenes_16k_is_seed_0_of_the_3seeds_grid_through_the_whole_schedule():
