@@ -89,6 +89,19 @@ def test_added_episodes_of_a_run_without_per_episode_outcomes_are_refused(tmp_pa
         pooled_episodes(result, tmp_path / run.id)
 
 
+def test_a_grid_evaluation_whose_seeds_do_not_match_its_outcomes_is_refused_even_with_nothing_added(tmp_path):
+    run = _finished_run(tmp_path, _cfg("gap"), [True, False, False, False])
+    result = _result(tmp_path, run)
+    result["metrics"]["evaluation"]["seeds"] = [100, 101, 102]
+    with pytest.raises(EpisodeError, match=r"result\.json metrics\.evaluation: .* got a list of 4 and a list of 3"):
+        pooled_episodes(result, tmp_path / run.id)
+    del result["metrics"]["evaluation"]["seeds"]  # outcomes without seeds: readable, but not poolable
+    assert pooled_episodes(result, tmp_path / run.id) == ([True, False, False, False], None, [])
+    _add(tmp_path, run, 104, [True])
+    with pytest.raises(EpisodeError, match="lists no per-episode outcomes with their env seeds"):
+        pooled_episodes(result, tmp_path / run.id)
+
+
 def _fake_evaluate(cfg: dict, run_dir: Path, episodes: int) -> Path:
     """Stands in for gap_rl.experiment.evaluate_more_episodes: every other episode succeeds."""
     first = next_seed(json.loads((run_dir / "result.json").read_text()), run_dir)

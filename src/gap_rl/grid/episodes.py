@@ -32,12 +32,17 @@ def more_episodes_path(run_dir: Path, first_seed: int) -> Path:
     return Path(run_dir) / MORE_EPISODES_DIR / f"eval_s{first_seed:07d}.json"
 
 
-def _episodes(record: dict, where: str) -> tuple[list[bool], list[int]]:
+def _described(value) -> str:
+    return f"a list of {len(value)}" if isinstance(value, list) else type(value).__name__
+
+
+def _episodes(record: dict, where: str, seeds_required: bool = True) -> tuple[list[bool], list[int] | None]:
     success, seeds = record.get("episode_success"), record.get("seeds")
-    if not isinstance(success, list) or not isinstance(seeds, list) or len(success) != len(seeds):
+    matched = isinstance(success, list) and isinstance(seeds, list) and len(seeds) == len(success)
+    if not (matched or (isinstance(success, list) and seeds is None and not seeds_required)):
         raise EpisodeError(f"{where}: expected lists 'episode_success' and 'seeds' of the same length, got "
-                           f"{type(success).__name__} and {type(seeds).__name__}")
-    return [bool(s) for s in success], [int(s) for s in seeds]
+                           f"{_described(success)} and {_described(seeds)}")
+    return [bool(s) for s in success], None if seeds is None else [int(s) for s in seeds]
 
 
 def _read_more(path: Path, run_id: str) -> dict:
@@ -52,14 +57,13 @@ def _read_more(path: Path, run_id: str) -> dict:
     return record
 
 
-def evaluated_episodes(result: dict) -> tuple[list[bool], list[int] | None]:
+def evaluated_episodes(result: dict, where: str = "result.json") -> tuple[list[bool], list[int] | None]:
     """The grid's own evaluation of the run: its outcomes (``[]`` when it recorded none) and
     their env seeds (``None`` when not recorded)."""
     evaluation = (result.get("metrics") or {}).get("evaluation") or {}
     if evaluation.get("episode_success") is None:
         return [], None
-    seeds = evaluation.get("seeds")
-    return [bool(e) for e in evaluation["episode_success"]], None if seeds is None else [int(s) for s in seeds]
+    return _episodes(evaluation, f"{where} metrics.evaluation", seeds_required=False)
 
 
 def pooled_episodes(result: dict, run_dir: Path) -> tuple[list[bool], list[int] | None, list[Path]]:
@@ -71,13 +75,12 @@ def pooled_episodes(result: dict, run_dir: Path) -> tuple[list[bool], list[int] 
     """
     run_id = result.get("run_id") or Path(run_dir).name
     files = more_episode_files(run_dir)
-    success, seeds = evaluated_episodes(result)
+    success, seeds = evaluated_episodes(result, str(Path(run_dir) / "result.json"))
     if not files:
         return success, seeds, []
-    if not success:
-        raise EpisodeError(f"{files[0]}: run {run_id}'s result.json lists no per-episode outcomes, so added "
-                           "episodes cannot be pooled with its evaluation")
-    success, seeds = _episodes(result["metrics"]["evaluation"], f"{Path(run_dir) / 'result.json'} metrics.evaluation")
+    if not success or seeds is None:
+        raise EpisodeError(f"{files[0]}: run {run_id}'s result.json lists no per-episode outcomes with their "
+                           "env seeds, so added episodes cannot be pooled with its evaluation")
     for path in files:
         more_success, more_seeds = _episodes(_read_more(path, run_id), str(path))
         repeated = sorted(set(more_seeds) & set(seeds))
