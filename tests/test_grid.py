@@ -471,7 +471,7 @@ def test_ray_launcher_local_instance(tmp_path):
 
 
 SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "curve": 2, "smoke": 2,
-           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "paper": 288, "square_100": 9, "loss_ablation": 21,
+           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "stack_cube_ee_scenes_place_sphere": 6, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
@@ -592,6 +592,19 @@ def test_stack_cube_ee_scenes_seed_grids_add_seeds_to_the_gap_and_ss_runs(grid, 
     for r in more.runs:  # seed by seed, so that a cut-off run leaves whole GAP/SS pairs
         by_seed.setdefault(r.config["seed"], []).append(r.config["method"])
     assert list(by_seed.items()) == [(s, ["gap", "ss"]) for s in seeds]
+
+
+def test_the_place_sphere_scenes_arm_differs_from_gap_on_stack_cube_scenes_only_in_the_proxy_task():
+    reference = {r.id: r.config for r in load_grid("stack_cube_ee_scenes_5seeds").runs if r.config["seed"] in (0, 1)}
+    grid = load_grid("stack_cube_ee_scenes_place_sphere")
+    assert grid.name == "stack_cube_ee_scenes"  # one results folder: the reference runs are reused
+    new = [r.config for r in grid.runs if r.id not in reference]
+    assert {r.id: r.config for r in grid.runs if r.id in reference} == reference
+    assert sorted(c["seed"] for c in new) == [0, 1]
+    for cfg in new:
+        own = next(c for c in reference.values() if c["method"] == "gap" and c["seed"] == cfg["seed"])
+        assert cfg["proxy"] == {**own["proxy"], "task": "place_sphere", "entities": ["robot", "sphere"]}
+        assert {**cfg, "proxy": own["proxy"]} == own
 
 
 def test_stack_cube_ee_scenes_16k_is_seed_0_of_the_3seeds_grid_through_the_whole_schedule():
