@@ -197,8 +197,8 @@ def test_paper_results_transcription_is_consistent():
     assert len(paper["tables"]["loss"]["rows"]) == 7
 
 
-def _with_episodes(root: Path, method: str, seed: int, successes, episode_seeds):
-    cfg = make_cfg("can", method, "vc1", 30, seed)
+def _with_episodes(root: Path, method: str, seed: int, successes, episode_seeds, **over):
+    cfg = make_cfg("can", method, "vc1", 30, seed, **over)
     rid = write_result(root, cfg, sum(successes) / len(successes))
     path = root / rid / "result.json"
     record = json.loads(path.read_text())
@@ -230,6 +230,26 @@ def test_report_gives_gap_against_afa_beside_both_against_ss(tmp_path):
     assert diffs["GAP (VC-1)", "AFA (VC-1)"] > 0.5
     make_report(tmp_path)
     assert "| GAP (VC-1) − AFA (VC-1) |" in (tmp_path / "report" / "report.md").read_text()
+
+
+def test_a_further_row_of_a_method_is_compared_with_that_methods_first_row(tmp_path):
+    from gap_rl.grid.report.tables import difference_rows
+
+    rng = np.random.default_rng(2)
+    for seed in range(3):
+        _with_episodes(tmp_path, "ss", seed, rng.random(30) < 0.1, range(100, 130))
+        _with_episodes(tmp_path, "gap", seed, rng.random(30) < 0.8, range(100, 130), proxy={"task": "lift"})
+        _with_episodes(tmp_path, "gap", seed, rng.random(30) < 0.3, range(100, 130), proxy={"task": "place_sphere"})
+    blocks = build_tables(results_of(tmp_path))
+    diffs = {(d["label"], d["reference"]): d for d in difference_rows(blocks)}
+    first, further = [r.label for r in blocks[0].rows if r.config["method"] == "gap"]
+    assert {first, further} == {"GAP (VC-1) [proxy lift]", "GAP (VC-1) [proxy place_sphere]"}
+    assert set(diffs) == {(first, "VC-1 + SS"), (further, "VC-1 + SS"), (further, first)}
+    assert diffs[further, first]["paired"]
+    assert diffs[further, first]["difference"] == pytest.approx(
+        diffs[further, "VC-1 + SS"]["difference"] - diffs[first, "VC-1 + SS"]["difference"])
+    lift_minus_sphere = diffs[further, first]["difference"] * (1 if "lift" in further else -1)
+    assert lift_minus_sphere > 0.3
 
 
 @pytest.mark.parametrize("same_episodes", [True, False])

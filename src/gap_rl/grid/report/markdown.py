@@ -156,7 +156,8 @@ def _md_intervals(blocks, banner) -> list[str]:
     if diffs:
         methods = sorted({d["method"] for d in diffs})
         out += ["### Differences between methods", "",
-                "Each method against the from-scratch adapter (ss), then GAP against each other method. "
+                "Each method against the from-scratch adapter (ss), then GAP against each other method, then "
+                "each further row of a method against that method's first row. "
                 + "; ".join(methods) + f" ({diffs[0]['draws']:,} draws, 95% percentile interval). The last column "
                 "is the half-width of the unpaired two-level bootstrap (each method resampled on its own).", "",
                 "| Task | N | Method − reference | difference | 95% interval | half-width | paired | "

@@ -317,30 +317,28 @@ def comparisons(methods) -> list[tuple[str, str]]:
 
 def difference_rows(blocks: list[Block]) -> list[dict]:
     """Pooled success of a method minus that of its reference, per cell and pair of
-    :func:`comparisons`, with a 95% two-level bootstrap interval (see :mod:`gap_rl.grid.stats`):
-    paired when both share seeds and episodes, with the unpaired interval's half-width
-    beside it. A pair is skipped in a block where its reference is not exactly one row."""
+    :func:`comparisons`, then each further row of a method (another proxy, loss or backbone)
+    minus that method's first row, with a 95% two-level bootstrap interval (see
+    :mod:`gap_rl.grid.stats`): paired when both share seeds and episodes, with the unpaired
+    interval's half-width beside it. A method pair is skipped in a block where its reference
+    is not exactly one row."""
     out = []
     for b in blocks:
         by_method: dict[str, list[Row]] = {}
         for row in b.rows:
             by_method.setdefault(row.config.get("method"), []).append(row)
-        for method, reference in comparisons(by_method):
-            if len(by_method[reference]) != 1:
-                continue
-            (ref,) = by_method[reference]
+        pairs = [(row, ref) for method, reference in comparisons(by_method) if len(by_method[reference]) == 1
+                 for ref in by_method[reference] for row in by_method[method]]
+        pairs += [(row, rows[0]) for rows in by_method.values() for row in rows[1:]]
+        for row, ref in pairs:
             for col in b.columns:
-                base = ref.cells.get(col)
-                if base is None or not base.outcomes:
+                cell, base = row.cells.get(col), ref.cells.get(col)
+                if cell is None or base is None or not cell.outcomes or not base.outcomes:
                     continue
-                for row in by_method[method]:
-                    cell = row.cells.get(col)
-                    if cell is None or not cell.outcomes:
-                        continue
-                    diff = bootstrap_difference(cell.outcomes, base.outcomes, paired=_paired(cell, base))
-                    unpaired = diff if not diff["paired"] else bootstrap_difference(cell.outcomes, base.outcomes)
-                    out.append({"task": b.task, "num_demos": col, "label": row.label, "reference": ref.label, **diff,
-                                "unpaired_half_width": (unpaired["high"] - unpaired["low"]) / 2})
+                diff = bootstrap_difference(cell.outcomes, base.outcomes, paired=_paired(cell, base))
+                unpaired = diff if not diff["paired"] else bootstrap_difference(cell.outcomes, base.outcomes)
+                out.append({"task": b.task, "num_demos": col, "label": row.label, "reference": ref.label, **diff,
+                            "unpaired_half_width": (unpaired["high"] - unpaired["low"]) / 2})
     return out
 
 
