@@ -134,6 +134,15 @@ def test_weights_only_refuses_pickled_objects(tmp_path):
         build_backbone("vc1", weights=path)
 
 
+@pytest.mark.parametrize("legacy_format", [True, False])
+def test_an_unreadable_checkpoint_in_the_pre_1_6_format_says_which_torch_reads_it(tmp_path, legacy_format):
+    path = tmp_path / "old.pth"
+    torch.save({"model": torch.nn.Linear(2, 2)}, path, _use_new_zipfile_serialization=not legacy_format)
+    with pytest.raises(ValueError, match=f"could not read checkpoint {path} with weights_only=True") as err:
+        build_backbone("vc1", weights=path)
+    assert ("pre-1.6 format" in str(err.value)) == legacy_format
+
+
 def test_random_init_is_loud_and_recorded():
     with pytest.warns(UserWarning, match="RANDOMLY INITIALISED"):
         backbone = build_backbone("r3m_18", weights=None, input_size=32)

@@ -18,6 +18,7 @@ import logging
 import os
 import tempfile
 import warnings
+import zipfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,7 +59,10 @@ def read_checkpoint(path: Path) -> object:
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # truncated file, pickle with code, not a checkpoint
-        raise ValueError(f"could not read checkpoint {path} with weights_only=True: {err}") from err
+        legacy = "" if zipfile.is_zipfile(path) else (
+            " (the file is in torch's pre-1.6 format, which torch >= 2.16 no longer reads with weights_only=True: "
+            "install torch<2.16 as pyproject.toml pins, or re-save the state dict as .safetensors)")
+        raise ValueError(f"could not read checkpoint {path} with weights_only=True{legacy}: {err}") from err
 
 
 def _download(url: str, dest: Path) -> None:
