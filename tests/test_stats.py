@@ -48,5 +48,22 @@ def test_paired_bootstrap_cancels_what_both_methods_share():
 
 
 def test_paired_bootstrap_needs_matching_seeds_and_episodes():
-    with pytest.raises(ValueError, match="same seeds x episodes"):
+    with pytest.raises(ValueError, match=r"same episodes per seed, got \[4, 4, 4\] and \[5, 5, 5\]"):
         bootstrap_difference([[True] * 4] * 3, [[True] * 5] * 3, paired=True)
+
+
+def test_paired_bootstrap_pools_seeds_with_different_numbers_of_episodes():
+    """A seed not yet topped up (20 episodes beside others' 60) still pairs episode by episode."""
+    rng = np.random.default_rng(3)
+    lengths = [60, 60, 60, 20]
+    easy = [rng.random(n) < 0.5 for n in lengths]
+    a = [list(row) for row in easy]
+    b = [list(row & (rng.random(len(row)) < 0.7)) for row in easy]  # b never beats a on an episode
+    paired = bootstrap_difference(a, b, paired=True, draws=4000)
+    unpaired = bootstrap_difference(a, b, draws=4000)
+    observed = sum(map(sum, a)) / 200 - sum(map(sum, b)) / 200
+    assert paired["difference"] == pytest.approx(observed) and observed > 0
+    assert 0 < paired["low"] < observed < paired["high"]
+    assert (paired["high"] - paired["low"]) < 0.6 * (unpaired["high"] - unpaired["low"])
+    same = bootstrap_difference(a, a, paired=True, draws=1000)
+    assert same["low"] == same["high"] == 0.0

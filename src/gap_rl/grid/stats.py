@@ -56,18 +56,29 @@ def _bootstrap_rates(runs: Sequence[Sequence[bool]], draws: int, rng: np.random.
 
 def _paired_differences(runs_a, runs_b, draws: int, rng: np.random.Generator) -> np.ndarray:
     """Replicates of the pooled difference with shared draws: ``runs_a[i][j]`` and
-    ``runs_b[i][j]`` are the same training seed ``i`` and the same episode ``j``."""
-    a, b = np.asarray(runs_a, dtype=float), np.asarray(runs_b, dtype=float)
-    if a.ndim != 2 or a.shape != b.shape or a.size == 0:
-        raise ValueError(f"paired bootstrap: both methods need the same seeds x episodes, got "
-                         f"{[len(r) for r in runs_a]} and {[len(r) for r in runs_b]}")
-    seeds, episodes = a.shape
+    ``runs_b[i][j]`` are the same training seed ``i`` and the same episode ``j``.
+
+    Seeds may hold different numbers of episodes (one topped up with more held-out episodes
+    than another): episode ``j`` is the same episode in every seed that has it, one draw of
+    episode positions serves every drawn seed, and each draw pools the (seed, episode) pairs
+    that exist. A draw in which none exists gives NaN (ignored by the quantiles)."""
+    lengths = [len(r) for r in runs_a]
+    if not lengths or lengths != [len(r) for r in runs_b] or min(lengths) == 0:
+        raise ValueError(f"paired bootstrap: both methods need the same episodes per seed, got "
+                         f"{lengths} and {[len(r) for r in runs_b]}")
+    seeds, episodes = len(lengths), max(lengths)
+    d, have = np.zeros((seeds, episodes)), np.zeros((seeds, episodes))
+    for i, (x, y) in enumerate(zip(runs_a, runs_b)):
+        d[i, :len(x)] = np.asarray(x, dtype=float) - np.asarray(y, dtype=float)
+        have[i, :len(x)] = 1.0
     diff = np.empty(draws)
     for start in range(0, draws, 1000):  # chunks keep the [draws, seeds, episodes] index small
         n = min(1000, draws - start)
         s = rng.integers(0, seeds, size=(n, seeds, 1))
         e = rng.integers(0, episodes, size=(n, 1, episodes))
-        diff[start:start + n] = (a[s, e] - b[s, e]).mean(axis=(1, 2))
+        counts = have[s, e].sum(axis=(1, 2))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            diff[start:start + n] = d[s, e].sum(axis=(1, 2)) / counts
     return diff
 
 
@@ -88,6 +99,6 @@ def bootstrap_difference(runs_a: Sequence[Sequence[bool]], runs_b: Sequence[Sequ
         method = "percentile bootstrap: seeds resampled with replacement, then episodes within each seed"
     observed = (sum(map(sum, runs_a)) / sum(map(len, runs_a))) - (sum(map(sum, runs_b)) / sum(map(len, runs_b)))
     tail = (1 - level) / 2
-    lo, hi = np.quantile(diff, [tail, 1 - tail])
+    lo, hi = np.nanquantile(diff, [tail, 1 - tail])
     return {"difference": float(observed), "low": float(lo), "high": float(hi), "level": level, "draws": draws,
             "paired": paired, "method": method}
