@@ -327,8 +327,8 @@ def difference_rows(blocks: list[Block]) -> list[dict]:
         by_method: dict[str, list[Row]] = {}
         for row in b.rows:
             by_method.setdefault(row.config.get("method"), []).append(row)
-        pairs = [(row, ref) for method, reference in comparisons(by_method) if len(by_method[reference]) == 1
-                 for ref in by_method[reference] for row in by_method[method]]
+        pairs = [(row, by_method[reference][0]) for method, reference in comparisons(by_method)
+                 if len(by_method[reference]) == 1 for row in by_method[method]]
         pairs += [(row, rows[0]) for rows in by_method.values() for row in rows[1:]]
         for row, ref in pairs:
             for col in b.columns:
