@@ -1,4 +1,4 @@
-"""Command lines behind bench/run.py and bench/report.py."""
+"""Command lines behind bench/run.py, bench/report.py, bench/more_episodes.py and bench/export_runs.py."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from gap_rl.grid.api import ApiUnavailable, load_api, real_api_available
 from gap_rl.devices import DeviceError, check_device_name
 from gap_rl.grid.spec import GridError, filter_runs, load_grid, parse_filters, with_where
 
-__all__ = ["run_main", "report_main", "more_episodes_main"]
+__all__ = ["run_main", "report_main", "more_episodes_main", "export_runs_main"]
 
 
 def _run_parser() -> argparse.ArgumentParser:
@@ -50,7 +50,7 @@ def _selected_runs(args) -> tuple:
     runs = filter_runs(grid.runs, parse_filters(args.only))
     if not runs:
         raise GridError(f"grid {grid.name}: no run matches the --only filters")
-    if args.device is not None:
+    if getattr(args, "device", None) is not None:
         runs = with_where(runs, device=check_device_name(args.device))
     return grid, runs
 
@@ -196,3 +196,31 @@ def more_episodes_main(argv: list[str] | None = None) -> int:
         make_report(results_dir)
         print(f"report: {results_dir / 'report' / 'report.md'}")
     return 1 if failed else 0
+
+
+def export_runs_main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="bench/export_runs.py",
+        description="Copy a grid's finished runs' records (config, result, evaluations, more episodes, "
+                    "policy metadata, training scalars; no weights) to a folder that can be committed. "
+                    "bench/report.py reads that folder; copied back into results/<grid>/ the runs count as done.")
+    p.add_argument("--grid", required=True, help="grid name (configs/grids/<name>.yaml) or path to a grid file")
+    p.add_argument("--to", type=Path, required=True, help="folder the run folders go into")
+    p.add_argument("--only", action="append", default=[], metavar="KEY=VALUE", help="as in bench/run.py")
+    p.add_argument("--results-root", type=Path, default=Path("results"))
+    args = p.parse_args(argv)
+    try:
+        grid, runs = _selected_runs(args)
+    except GridError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    from gap_rl.grid.export import export_runs
+
+    summary = export_runs(runs, args.results_root / grid.name, args.to)
+    for rid in summary.unfinished:
+        print(f"  not finished, skipped: {rid}")
+    for d in summary.exported:
+        print(f"  exported {d}")
+    print(f"grid {grid.name}: {len(summary.exported)} run(s) exported to {args.to}, "
+          f"{len(summary.unfinished)} not finished")
+    return 0

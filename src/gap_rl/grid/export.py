@@ -1,0 +1,93 @@
+"""Copy finished runs' records, without weights, to a folder that can be committed.
+
+A run folder holds tens of MB of weights and checkpoints; what a report, a reader and a
+later grid need is a few hundred KB of JSON and CSV. An exported run keeps those files under
+the same names (``policy/policy.json`` becomes ``policy.json``, ``train/scalars/`` becomes
+``scalars/``), so ``bench/report.py`` reads an export folder as it reads ``results/<grid>``,
+and copying an exported run back into ``results/<grid>/`` makes the grid count it as done
+(its ``result.json`` carries the config hash). Topping it up with more episodes still needs
+the weights, which stay behind.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from gap_rl.grid.runner import run_status
+from gap_rl.grid.spec import Run
+
+__all__ = ["ExportSummary", "export_run", "export_runs", "record_files"]
+
+# source path inside a run folder (or glob) -> path inside the exported run
+_RECORDS = {
+    "config.json": "config.json",
+    "result.json": "result.json",
+    "eval.json": "eval.json",
+    "policy/policy.json": "policy.json",
+}
+_RECORD_GLOBS = ("eval_step_*.json", "more_episodes/*.json")
+_RECORD_TREES = {"train/scalars": "scalars"}
+
+
+@dataclass
+class ExportSummary:
+    exported: list[Path] = field(default_factory=list)
+    unfinished: list[str] = field(default_factory=list)
+
+
+def record_files(run_dir: Path) -> dict[Path, Path]:
+    """The run's record files: source path -> path relative to the exported run."""
+    files = {run_dir / src: Path(dst) for src, dst in _RECORDS.items() if (run_dir / src).is_file()}
+    for pattern in _RECORD_GLOBS:
+        files.update({f: f.relative_to(run_dir) for f in sorted(run_dir.glob(pattern)) if f.is_file()})
+    for src, dst in _RECORD_TREES.items():
+        tree = run_dir / src
+        if tree.is_dir():
+            files.update({f: Path(dst) / f.relative_to(tree) for f in sorted(tree.rglob("*")) if f.is_file()})
+    return files
+
+
+def export_run(run_dir: Path, dest_root: Path) -> Path:
+    """Copy ``run_dir``'s records to ``dest_root/<run id>/``, replacing an earlier export whole.
+
+    The copy is built beside its target and renamed into place, so an interrupted export
+    leaves the earlier one (or nothing), never a mix.
+    """
+    run_dir, dest_root = Path(run_dir), Path(dest_root)
+    if not (run_dir / "result.json").is_file():
+        raise FileNotFoundError(f"{run_dir}: no result.json, the run has not finished; nothing to export")
+    dest = dest_root / run_dir.name
+    tmp = dest_root / f".{run_dir.name}.export-{os.getpid()}"
+    old = dest_root / f".{run_dir.name}.replaced-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        for src, rel in record_files(run_dir).items():
+            (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, tmp / rel)
+        if dest.exists():
+            dest.rename(old)
+        try:
+            tmp.rename(dest)
+        except OSError:
+            if old.exists():
+                old.rename(dest)
+            raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(old, ignore_errors=True)
+    return dest
+
+
+def export_runs(runs: Sequence[Run], results_dir: Path, dest_root: Path) -> ExportSummary:
+    """Export each of ``runs`` that is done in ``results_dir``; list the others as unfinished."""
+    summary = ExportSummary()
+    for run in runs:
+        if run_status(run, Path(results_dir)) != "done":
+            summary.unfinished.append(run.id)
+            continue
+        summary.exported.append(export_run(Path(results_dir) / run.id, dest_root))
+    return summary

@@ -1,0 +1,125 @@
+"""bench/export_runs.py: finished runs' records without their weights, read back as results."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+from gap_rl.atomic import atomic_write_json
+from gap_rl.grid.cli import export_runs_main
+from gap_rl.grid.episodes import more_episodes_path
+from gap_rl.grid.export import export_run, export_runs
+from gap_rl.grid.report import make_report
+from gap_rl.grid.runner import run_status
+from gap_rl.grid.spec import Run, config_hash, run_id
+
+RECORDS = {"config.json", "result.json", "eval.json", "eval_step_0000002.json", "policy.json",
+           "more_episodes/eval_s0000104.json", "scalars/policy/loss.csv"}
+
+
+def _cfg(method: str, seed: int = 0) -> dict:
+    return {"task": "can", "method": method, "backbone": "vc1", "num_demos": 30, "seed": seed,
+            "weights": "pretrained", "eval": {"episodes": 4, "seed": 100}}
+
+
+def _evaluation(rid: str, first: int, success: list[bool]) -> dict:
+    return {"policy": f"results/g/{rid}/policy", "episode_success": success,
+            "seeds": list(range(first, first + len(success))), "episodes": len(success),
+            "successes": sum(success), "success_rate": sum(success) / len(success)}
+
+
+def _run(cfg: dict) -> Run:
+    return Run(config=cfg, id=run_id(cfg), hash=config_hash(cfg))
+
+
+def _finished_run(root: Path, cfg: dict, success: list[bool]) -> Run:
+    """A run folder as a grid leaves it: records beside weights, checkpoints and snapshots."""
+    run = _run(cfg)
+    d = root / run.id
+    evaluation = _evaluation(run.id, 100, success)
+    atomic_write_json(d / "config.json", cfg)
+    atomic_write_json(d / "eval.json", evaluation)
+    atomic_write_json(d / "eval_step_0000002.json", _evaluation(f"{run.id}/snapshots", 100, success[::-1]))
+    atomic_write_json(more_episodes_path(d, 104), _evaluation(run.id, 104, [True, False]))
+    atomic_write_json(d / "policy" / "policy.json", {"method": cfg["method"]})
+    (d / "policy" / "policy.safetensors").write_bytes(b"\0" * 64)
+    (d / "train" / "scalars" / "policy").mkdir(parents=True)
+    (d / "train" / "scalars" / "policy" / "loss.csv").write_text("step,value\n1,0.5\n2,0.25\n")
+    (d / "train" / "checkpoint.pt").write_bytes(b"\0" * 64)
+    (d / "snapshots").mkdir()
+    (d / "snapshots" / "step_0000002.safetensors").write_bytes(b"\0" * 64)
+    atomic_write_json(d / "result.json", {
+        "status": "ok", "run_id": run.id, "config": cfg, "config_hash": run.hash,
+        "success_rate": evaluation["success_rate"],
+        "metrics": {"success_rate": evaluation["success_rate"], "evaluation": evaluation,
+                    "provenance": {"pretrained": True}}})
+    return run
+
+
+def _files(d: Path) -> set[str]:
+    return {str(p.relative_to(d)) for p in d.rglob("*") if p.is_file()}
+
+
+def test_an_exported_run_holds_its_records_unchanged_and_no_weights(tmp_path):
+    run = _finished_run(tmp_path / "results", _cfg("gap"), [True, False, False, True])
+    src = tmp_path / "results" / run.id
+    dest = export_run(src, tmp_path / "docs")
+    assert dest == tmp_path / "docs" / run.id
+    assert _files(dest) == RECORDS
+    assert (dest / "policy.json").read_bytes() == (src / "policy" / "policy.json").read_bytes()
+    assert (dest / "scalars/policy/loss.csv").read_bytes() == (src / "train/scalars/policy/loss.csv").read_bytes()
+    for name in RECORDS - {"policy.json", "scalars/policy/loss.csv"}:
+        assert (dest / name).read_bytes() == (src / name).read_bytes(), name
+
+
+def test_exporting_again_replaces_the_earlier_export_whole(tmp_path):
+    run = _finished_run(tmp_path / "results", _cfg("gap"), [True, False, False, True])
+    dest = export_run(tmp_path / "results" / run.id, tmp_path / "docs")
+    (dest / "stale.json").write_text("{}")
+    more_episodes_path(tmp_path / "results" / run.id, 104).unlink()
+    export_run(tmp_path / "results" / run.id, tmp_path / "docs")
+    assert _files(dest) == RECORDS - {"more_episodes/eval_s0000104.json"}
+    assert [p.name for p in (tmp_path / "docs").iterdir()] == [run.id]  # no temporary folder left behind
+
+
+def test_only_finished_runs_are_exported_and_the_others_are_named(tmp_path):
+    results = tmp_path / "results"
+    done = _finished_run(results, _cfg("gap"), [True, False, False, True])
+    started = _run(_cfg("ss"))
+    (results / started.id / "train").mkdir(parents=True)
+    other = _finished_run(results, _cfg("gap", seed=1), [True, True, False, False])
+    stale = _run({**other.config, "num_demos": 15})
+    shutil.copytree(results / other.id, results / stale.id)  # a result.json of another config: not this run's
+    summary = export_runs([done, started, stale], results, tmp_path / "docs")
+    assert summary.exported == [tmp_path / "docs" / done.id]
+    assert summary.unfinished == [started.id, stale.id]
+    assert sorted(p.name for p in (tmp_path / "docs").iterdir()) == [done.id]
+
+
+def test_an_export_reads_back_as_results_the_report_and_the_grid_accept(tmp_path):
+    results = tmp_path / "results"
+    runs = [_finished_run(results, _cfg(m, s), [s == 0, m == "gap", True, False]) for m in ("gap", "ss") for s in (0, 1)]
+    export_runs(runs, results, tmp_path / "docs")
+    ours = make_report(results, out_dir=tmp_path / "rep_results", plots=False)
+    theirs = make_report(tmp_path / "docs", out_dir=tmp_path / "rep_docs", plots=False)
+    assert ours["results"] == theirs["results"] == 4
+    assert (tmp_path / "rep_docs" / "report.csv").read_text() == (tmp_path / "rep_results" / "report.csv").read_text()
+    back = tmp_path / "fresh_results"
+    shutil.copytree(tmp_path / "docs", back)
+    assert [run_status(r, back) for r in runs] == ["done"] * 4
+
+
+def test_the_command_exports_a_grids_selected_runs(tmp_path, capsys):
+    grid_file = tmp_path / "g.yaml"
+    grid_file.write_text(json.dumps({"name": "g", "base": _cfg("gap"), "axes": {"method": ["gap", "ss"]}}))
+    from gap_rl.grid.spec import load_grid
+
+    gap, ss = load_grid(str(grid_file)).runs
+    _finished_run(tmp_path / "results" / "g", gap.config, [True, False, False, True])
+    _finished_run(tmp_path / "results" / "g", ss.config, [False, False, False, True])
+    rc = export_runs_main(["--grid", str(grid_file), "--only", "method=gap", "--to", str(tmp_path / "docs"),
+                           "--results-root", str(tmp_path / "results")])
+    assert rc == 0
+    assert [p.name for p in (tmp_path / "docs").iterdir()] == [gap.id]
+    assert "1 run(s) exported" in capsys.readouterr().out
