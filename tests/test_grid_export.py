@@ -6,6 +6,9 @@ import json
 import shutil
 from pathlib import Path
 
+from _run_records import evaluation_record as _evaluation
+from _run_records import run_config as _cfg
+
 from gap_rl.atomic import atomic_write_json
 from gap_rl.grid.cli import export_runs_main
 from gap_rl.grid.episodes import more_episodes_path
@@ -18,15 +21,6 @@ RECORDS = {"config.json", "result.json", "eval.json", "eval_step_0000002.json", 
            "more_episodes/eval_s0000104.json", "scalars/policy/loss.csv"}
 
 
-def _cfg(method: str, seed: int = 0) -> dict:
-    return {"task": "can", "method": method, "backbone": "vc1", "num_demos": 30, "seed": seed,
-            "weights": "pretrained", "eval": {"episodes": 4, "seed": 100}}
-
-
-def _evaluation(rid: str, first: int, success: list[bool]) -> dict:
-    return {"policy": f"results/g/{rid}/policy", "episode_success": success,
-            "seeds": list(range(first, first + len(success))), "episodes": len(success),
-            "successes": sum(success), "success_rate": sum(success) / len(success)}
 
 
 def _run(cfg: dict) -> Run:

@@ -7,6 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from _run_records import evaluation_record as _evaluation
+from _run_records import run_config as _cfg
+
 from gap_rl.atomic import atomic_write_json
 from gap_rl.grid.cli import more_episodes_main
 from gap_rl.grid.episodes import EpisodeError, more_episodes_path, next_seed, pooled_episodes
@@ -16,15 +19,6 @@ from gap_rl.grid.report import make_report
 from gap_rl.grid.spec import Run, config_hash, run_id
 
 
-def _cfg(method: str, seed: int = 0) -> dict:
-    return {"task": "can", "method": method, "backbone": "vc1", "num_demos": 30, "seed": seed,
-            "weights": "pretrained", "eval": {"episodes": 4, "seed": 100}}
-
-
-def _evaluation(run: str, first: int, success: list[bool]) -> dict:
-    return {"policy": f"results/g/{run}/policy", "episode_success": success,
-            "seeds": list(range(first, first + len(success))), "episodes": len(success),
-            "successes": sum(success), "success_rate": sum(success) / len(success)}
 
 
 def _finished_run(root: Path, cfg: dict, success: list[bool]) -> Run:
