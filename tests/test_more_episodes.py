@@ -19,8 +19,6 @@ from gap_rl.grid.report import make_report
 from gap_rl.grid.spec import Run, config_hash, run_id
 
 
-
-
 def _finished_run(root: Path, cfg: dict, success: list[bool]) -> Run:
     run = Run(config=cfg, id=run_id(cfg), hash=config_hash(cfg))
     evaluation = _evaluation(run.id, cfg["eval"]["seed"], success)

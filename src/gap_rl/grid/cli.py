@@ -13,25 +13,30 @@ from gap_rl.grid.spec import GridError, filter_runs, load_grid, parse_filters, w
 __all__ = ["run_main", "report_main", "more_episodes_main", "export_runs_main"]
 
 
+def _add_selection_args(p: argparse.ArgumentParser) -> None:
+    """``--grid``, ``--only`` and ``--results-root``: which runs a command acts on, and where they live."""
+    p.add_argument("--grid", required=True, help="grid name (configs/grids/<name>.yaml) or path to a grid file")
+    p.add_argument("--only", action="append", default=[], metavar="KEY=VALUE",
+                   help="keep runs whose config has KEY (dotted path) = VALUE (YAML); repeat a key for "
+                        "'any of', different keys must all match")
+    p.add_argument("--results-root", type=Path, default=Path("results"),
+                   help="results go to <results-root>/<grid name>/ (default results/)")
+
+
 def _run_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="bench/run.py",
         description="Run a grid of GAP experiments (configs/grids/<name>.yaml), resumably, then report.",
     )
-    p.add_argument("--grid", required=True, help="grid name (configs/grids/<name>.yaml) or path to a grid file")
+    _add_selection_args(p)
     p.add_argument("--dry-run", action="store_true",
                    help="validate, then list the runs and the shared artefacts they need, in build order")
-    p.add_argument("--only", action="append", default=[], metavar="KEY=VALUE",
-                   help="keep runs whose config has KEY (dotted path) = VALUE (YAML); repeat a key for "
-                        "'any of', different keys must all match")
     p.add_argument("--launcher", choices=["local", "ray"], default="local")
     p.add_argument("--workers", type=int, default=None,
                    help="local: processes (default 1 = this process); ray: most tasks in flight (default: no limit)")
     p.add_argument("--address", default="auto", help="ray: cluster address, 'auto' or host:port (default auto)")
     p.add_argument("--ray-num-cpus", type=float, default=1.0, help="ray: CPUs each task asks for")
     p.add_argument("--ray-num-gpus", type=float, default=0.0, help="ray: GPUs each task asks for")
-    p.add_argument("--results-root", type=Path, default=Path("results"),
-                   help="results go to <results-root>/<grid name>/ (default results/)")
     p.add_argument("--shared-dir", type=Path, default=None,
                    help="shared artefacts folder (default <results-root>/_shared)")
     p.add_argument("--api", default=None, metavar="MODULE:ATTR",
@@ -44,21 +49,21 @@ def _run_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _selected_runs(args) -> tuple:
+def _selected_runs(grid_name: str, only: list[str], device: str | None = None) -> tuple:
     """``--grid``'s grid and its runs, kept by ``--only`` and placed by ``--device``."""
-    grid = load_grid(args.grid)
-    runs = filter_runs(grid.runs, parse_filters(args.only))
+    grid = load_grid(grid_name)
+    runs = filter_runs(grid.runs, parse_filters(only))
     if not runs:
         raise GridError(f"grid {grid.name}: no run matches the --only filters")
-    if getattr(args, "device", None) is not None:
-        runs = with_where(runs, device=check_device_name(args.device))
+    if device is not None:
+        runs = with_where(runs, device=check_device_name(device))
     return grid, runs
 
 
 def run_main(argv: list[str] | None = None) -> int:
     args = _run_parser().parse_args(argv)
     try:
-        grid, runs = _selected_runs(args)
+        grid, runs = _selected_runs(args.grid, args.only, args.device)
     except (GridError, DeviceError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -155,18 +160,16 @@ def more_episodes_main(argv: list[str] | None = None) -> int:
         description="Evaluate a grid's finished runs' final policies on more held-out episodes (the seeds "
                     "after those already evaluated, the run's own evaluation settings), then report. "
                     "Resumable: each run is topped up to --total episodes in all.")
-    p.add_argument("--grid", required=True, help="grid name (configs/grids/<name>.yaml) or path to a grid file")
+    _add_selection_args(p)
     p.add_argument("--total", type=int, required=True,
                    help="episodes each finished run should have in all (the grid's evaluation included)")
-    p.add_argument("--only", action="append", default=[], metavar="KEY=VALUE", help="as in bench/run.py")
     p.add_argument("--workers", type=int, default=None, help="evaluations at once, each in its own process")
-    p.add_argument("--results-root", type=Path, default=Path("results"))
     p.add_argument("--device", default=None, help="evaluate on this device ('auto', 'cpu', 'cuda', 'cuda:N')")
     p.add_argument("--no-report", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     try:
-        grid, runs = _selected_runs(args)
+        grid, runs = _selected_runs(args.grid, args.only, args.device)
     except (GridError, DeviceError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -204,13 +207,11 @@ def export_runs_main(argv: list[str] | None = None) -> int:
         description="Copy a grid's finished runs' records (config, result, evaluations, more episodes, "
                     "policy metadata, training scalars; no weights) to a folder that can be committed. "
                     "bench/report.py reads that folder; copied back into results/<grid>/ the runs count as done.")
-    p.add_argument("--grid", required=True, help="grid name (configs/grids/<name>.yaml) or path to a grid file")
+    _add_selection_args(p)
     p.add_argument("--to", type=Path, required=True, help="folder the run folders go into")
-    p.add_argument("--only", action="append", default=[], metavar="KEY=VALUE", help="as in bench/run.py")
-    p.add_argument("--results-root", type=Path, default=Path("results"))
     args = p.parse_args(argv)
     try:
-        grid, runs = _selected_runs(args)
+        grid, runs = _selected_runs(args.grid, args.only)
     except GridError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

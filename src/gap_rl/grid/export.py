@@ -84,10 +84,10 @@ def export_run(run_dir: Path, dest_root: Path) -> Path:
 
 def export_runs(runs: Sequence[Run], results_dir: Path, dest_root: Path) -> ExportSummary:
     """Export each of ``runs`` that is done in ``results_dir``; list the others as unfinished."""
-    summary = ExportSummary()
+    results_dir, summary = Path(results_dir), ExportSummary()
     for run in runs:
-        if run_status(run, Path(results_dir)) != "done":
+        if run_status(run, results_dir) != "done":
             summary.unfinished.append(run.id)
             continue
-        summary.exported.append(export_run(Path(results_dir) / run.id, dest_root))
+        summary.exported.append(export_run(results_dir / run.id, dest_root))
     return summary
