@@ -165,7 +165,7 @@ def test_failed_and_stale_runs_are_listed(tmp_path):
     md = (root / "report" / "report.md").read_text()
     assert rep["results"] == 1 and rep["failed"] == 1
     assert "- `bad-run` (attempts 2): ValueError: boom" in md
-    assert "1 result folder(s) from older versions" in md
+    assert "1 result folder(s) outside this grid's run list" in md
     assert old not in md
 
 

@@ -89,7 +89,7 @@ def render_markdown(res: Results, blocks, banner: bool, title: str) -> str:
     out = [f"# {title}", ""]
     out.append(f"{len(res.results)} finished run(s), {len(res.failed)} failed, {len(res.missing)} not run yet.")
     if res.stale:
-        out.append(f"{len(res.stale)} result folder(s) from older versions of this grid were ignored.")
+        out.append(f"{len(res.stale)} result folder(s) outside this grid's run list (`grid.json`: another version of the grid, or copied in) were ignored.")
     added = [r for r in res.results if (r.get("episodes_pooled") or {}).get("added_files")]
     if added:
         totals = sorted({len(r["episodes_pooled"]["seeds"]) for r in added})
