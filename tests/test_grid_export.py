@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 
 from _run_records import evaluation_record as _evaluation
+from _run_records import grid_run as _run
 from _run_records import run_config as _cfg
 
 from gap_rl.atomic import atomic_write_json
@@ -15,16 +16,10 @@ from gap_rl.grid.episodes import more_episodes_path
 from gap_rl.grid.export import export_run, export_runs
 from gap_rl.grid.report import make_report
 from gap_rl.grid.runner import run_status
-from gap_rl.grid.spec import Run, config_hash, run_id
+from gap_rl.grid.spec import Run
 
 RECORDS = {"config.json", "result.json", "eval.json", "eval_step_0000002.json", "policy.json",
            "more_episodes/eval_s0000104.json", "scalars/policy/loss.csv"}
-
-
-
-
-def _run(cfg: dict) -> Run:
-    return Run(config=cfg, id=run_id(cfg), hash=config_hash(cfg))
 
 
 def _finished_run(root: Path, cfg: dict, success: list[bool]) -> Run:

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from _run_records import evaluation_record as _evaluation
+from _run_records import grid_run
 from _run_records import run_config as _cfg
 
 from gap_rl.atomic import atomic_write_json
@@ -16,11 +17,11 @@ from gap_rl.grid.episodes import EpisodeError, more_episodes_path, next_seed, po
 from gap_rl.grid.launchers import InlineLauncher
 from gap_rl.grid.more_episodes import add_episodes, plan_more_episodes
 from gap_rl.grid.report import make_report
-from gap_rl.grid.spec import Run, config_hash, run_id
+from gap_rl.grid.spec import Run
 
 
 def _finished_run(root: Path, cfg: dict, success: list[bool]) -> Run:
-    run = Run(config=cfg, id=run_id(cfg), hash=config_hash(cfg))
+    run = grid_run(cfg)
     evaluation = _evaluation(run.id, cfg["eval"]["seed"], success)
     atomic_write_json(root / run.id / "result.json", {
         "status": "ok", "run_id": run.id, "config": cfg, "config_hash": run.hash,
@@ -106,8 +107,7 @@ def test_top_up_adds_what_each_finished_run_lacks_and_a_rerun_adds_nothing(tmp_p
     short = _finished_run(tmp_path, _cfg("gap"), [True, False, False, False])
     longer = _finished_run(tmp_path, _cfg("ss"), [False] * 4)
     _add(tmp_path, longer, 104, [False] * 6)
-    unfinished_cfg = _cfg("gap", seed=1)
-    unfinished = Run(config=unfinished_cfg, id=run_id(unfinished_cfg), hash=config_hash(unfinished_cfg))
+    unfinished = grid_run(_cfg("gap", seed=1))
     runs = [short, longer, unfinished]
 
     todo, not_done = plan_more_episodes(runs, tmp_path, total=12)

@@ -7,8 +7,8 @@ description: >
   GAP 0.69, VC-1 + SS 0.33 at 50 demos). With 100 demos, over 5 seeds x 60 held-out
   episodes (ImageNet EfficientNet-Lite0, pretrained, frozen; 8k steps) GAP stacked 48/300
   = 0.16 [0.12, 0.21] and SS 9/300 = 0.03 [0.02, 0.06]; seeds 0, 1 and 2 GAP 8, 10 and
-  11/60, SS 2, 3 and 0/60. Those seeds' 100-demo pairs sit beside the new runs so that the report
-  shows both columns (copy their run records from docs/results/stack_cube/scenes/runs/
+  11/60, SS 2, 3 and 0/60. Those seeds' 100-demo pairs sit beside the new runs so that the
+  report shows both columns (copy their run records from docs/results/stack_cube/scenes/runs/
   into this results folder: the same config hashes, skipped as done); seeds before arms,
   so that the new runs train seed by seed. Settings otherwise the 5-seed grid's
   (8,000 steps of the 16,000-step schedule, EMA snapshot at 4k, held-out seeds from
