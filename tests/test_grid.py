@@ -471,7 +471,7 @@ def test_ray_launcher_local_instance(tmp_path):
 
 
 SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "curve": 2, "smoke": 2,
-           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "stack_cube_ee_scenes_place_sphere": 6, "stack_cube_ee_scenes_50demos": 12, "paper": 288, "square_100": 9, "loss_ablation": 21,
+           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "stack_cube_ee_scenes_place_sphere": 6, "stack_cube_ee_scenes_50demos": 20, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
@@ -607,12 +607,12 @@ def test_the_place_sphere_scenes_arm_differs_from_gap_on_stack_cube_scenes_only_
         assert {**cfg, "proxy": own["proxy"]} == own
 
 
-def test_stack_cube_ee_scenes_50demos_is_seeds_0_2_of_the_5seeds_grid_on_the_first_50_demos():
-    reference = {r.id: r.config for r in load_grid("stack_cube_ee_scenes_5seeds").runs if r.config["seed"] in (0, 1, 2)}
+def test_stack_cube_ee_scenes_50demos_is_the_5seeds_grid_on_the_first_50_demos():
+    reference = {r.id: r.config for r in load_grid("stack_cube_ee_scenes_5seeds").runs}
     runs = {r.id: r.config for r in load_grid("stack_cube_ee_scenes_50demos").runs}
     assert {i: c for i, c in runs.items() if i in reference} == reference  # the 100-demo column, reused
     new = [c for i, c in runs.items() if i not in reference]
-    assert [(c["seed"], c["method"]) for c in new] == [(0, "gap"), (0, "ss"), (1, "gap"), (1, "ss"), (2, "gap"), (2, "ss")]
+    assert [(c["seed"], c["method"]) for c in new] == [(s, m) for s in range(5) for m in ("gap", "ss")]
     for cfg in new:
         assert cfg["num_demos"] == 50 and cfg["data"]["total_demos"] == 100  # a subset of the same demo file
         own = next(c for c in reference.values() if (c["method"], c["seed"]) == (cfg["method"], cfg["seed"]))
