@@ -12,7 +12,7 @@ description: >
   into this results folder: the same config hashes, skipped as done); seeds before arms,
   so that the new runs train seed by seed. Settings otherwise the 5-seed grid's
   (8,000 steps of the 16,000-step schedule, EMA snapshot at 4k, held-out seeds from
-  100000); each 8k run takes about 55 minutes on one core beside another, then
+  100000); each 8k run takes 30-80 minutes on one core beside another (host and load), then
   `bench/more_episodes.py --total 60`.
 extends: [stack_cube_ee_scenes_5seeds]
 axes:
