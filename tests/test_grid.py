@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 import torch
 import yaml
+from tqdm import tqdm
 
 from gap_rl.atomic import atomic_write_json
 from gap_rl.grid import launchers
@@ -97,6 +98,9 @@ def fake_run(cfg, run_dir, shared_dir):
     fake = cfg.get("fake", {})
     if fake.get("fail"):
         raise ValueError("simulated training failure")
+    if fake.get("stage_bar"):  # a stage's own progress bar, as fit() and evaluate() draw
+        for _ in tqdm(range(3), desc="fake stage"):
+            pass
     ckpt = Path(run_dir) / "ckpt.json"
     state = json.loads(ckpt.read_text()) if ckpt.exists() else {"step": 0, "acc": cfg["seed"] + 1}
     resumed_from = state["step"]
@@ -345,6 +349,18 @@ def test_cli_full_run_writes_report_and_exit_code(tmp_path):
     assert (tmp_path / "fake_smoke" / "report" / "plots" / "success_can.png").stat().st_size > 1000
 
 
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_no_progress_also_silences_the_runs_stage_bars(tmp_path, workers):
+    grid_file = write_grid(tmp_path, smoke_like(axes={"method": ["ss"], "seed": [0, 1]},
+                                                base={**smoke_like()["base"], "fake": {"stage_bar": True}}))
+    common = ("--grid", str(grid_file), "--api", "test_grid:FAKE_API", "--workers", workers, "--no-report")
+    loud = cli(*common, "--results-root", str(tmp_path / "loud"))
+    quiet = cli(*common, "--results-root", str(tmp_path / "quiet"), "--no-progress")
+    assert loud.returncode == 0 and quiet.returncode == 0, (loud.stderr, quiet.stderr)
+    assert loud.stderr.count("fake stage") >= 2
+    assert "fake stage" not in quiet.stderr and "fake_smoke" not in quiet.stderr
+
+
 def test_killed_run_resumes_to_the_same_metrics(tmp_path):
     data = smoke_like(axes={"method": ["gap", "ss"], "seed": [0]})
     data["base"]["train"]["steps"] = 12
@@ -471,7 +487,7 @@ def test_ray_launcher_local_instance(tmp_path):
 
 
 SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "curve": 2, "smoke": 2,
-           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "stack_cube_ee_scenes_place_sphere": 6, "stack_cube_ee_scenes_50demos": 20, "paper": 288, "square_100": 9, "loss_ablation": 21,
+           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "stack_cube_ee_scenes_place_sphere": 6, "stack_cube_ee_scenes_50demos": 20, "stack_cube_ee_scenes_loss": 9, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
@@ -617,6 +633,20 @@ def test_stack_cube_ee_scenes_50demos_is_the_5seeds_grid_on_the_first_50_demos()
         assert cfg["num_demos"] == 50 and cfg["data"]["total_demos"] == 100  # a subset of the same demo file
         own = next(c for c in reference.values() if (c["method"], c["seed"]) == (cfg["method"], cfg["seed"]))
         assert {**cfg, "num_demos": 100} == own
+
+
+def test_stack_cube_ee_scenes_loss_drops_one_gap_term_from_the_5seeds_grids_gap_runs():
+    reference = {r.id: r.config for r in load_grid("stack_cube_ee_scenes_5seeds").runs
+                 if r.config["method"] == "gap" and r.config["seed"] < 3}
+    runs = {r.id: r.config for r in load_grid("stack_cube_ee_scenes_loss").runs}
+    assert {i: c for i, c in runs.items() if i in reference} == reference  # the full loss's runs, reused
+    new = [c for i, c in runs.items() if i not in reference]
+    assert [(c["seed"], c["proxy"]["terms"]) for c in new] == [
+        (s, t) for s in range(3) for t in (["center", "spread"], ["center", "div"])]
+    for cfg in new:
+        own = next(c for c in reference.values() if c["seed"] == cfg["seed"])
+        assert own["proxy"]["terms"] == ["center", "spread", "div"]
+        assert {**cfg, "proxy": {**cfg["proxy"], "terms": own["proxy"]["terms"]}} == own
 
 
 def test_stack_cube_ee_scenes_16k_is_seed_0_of_the_3seeds_grid_through_the_whole_schedule():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -45,8 +46,19 @@ def _run_parser() -> argparse.ArgumentParser:
                    help="run every model on this device ('auto', 'cpu', 'cuda', 'cuda:N'), overriding the grid's "
                         "'device'; where a run executes is not part of its id, so finished runs still count")
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bars: neither the grid's nor its runs' stages' (local workers)")
     return p
+
+
+def _silence_progress_bars() -> None:
+    """``--no-progress``: every bar, the grid's and each run's stages' (GAP, training, evaluation).
+
+    tqdm reads ``TQDM_DISABLE``, in this process and in the local worker processes started after it
+    (their interleaved bars are what makes a two-worker log unreadable); Ray workers keep their own
+    environment.
+    """
+    os.environ["TQDM_DISABLE"] = "1"
 
 
 def _selected_runs(grid_name: str, only: list[str], device: str | None = None) -> tuple:
@@ -62,6 +74,8 @@ def _selected_runs(grid_name: str, only: list[str], device: str | None = None) -
 
 def run_main(argv: list[str] | None = None) -> int:
     args = _run_parser().parse_args(argv)
+    if args.no_progress:
+        _silence_progress_bars()
     try:
         grid, runs = _selected_runs(args.grid, args.only, args.device)
     except (GridError, DeviceError) as e:
@@ -166,8 +180,10 @@ def more_episodes_main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=None, help="evaluations at once, each in its own process")
     p.add_argument("--device", default=None, help="evaluate on this device ('auto', 'cpu', 'cuda', 'cuda:N')")
     p.add_argument("--no-report", action="store_true")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars, the evaluations' included")
     args = p.parse_args(argv)
+    if args.no_progress:
+        _silence_progress_bars()
     try:
         grid, runs = _selected_runs(args.grid, args.only, args.device)
     except (GridError, DeviceError) as e:
