@@ -107,3 +107,21 @@ def test_feature_cache_key_follows_the_frames_not_the_mtime(tmp_path):
         f["data/demo_1/obs/agentview_image"][-1] = 0  # one changed frame
     assert dataset_fingerprint(path, names) != first
     assert dataset_fingerprint(path, names[:1]) != first
+
+
+def test_a_runs_demo_record_names_the_demos_it_trains_on_and_their_content(tmp_path):
+    from gap_rl.loops.datasets import training_demos_record
+
+    path = write_demos(tmp_path / "a.hdf5", [make_episode(4 + i, i) for i in range(3)])
+    first_two = training_demos_record(path, 2)
+    assert {k: first_two[k] for k in ("file", "num_demos", "first", "last", "frames")} == {
+        "file": "a.hdf5", "num_demos": 2, "first": "demo_0", "last": "demo_1", "frames": 4 + 5}
+    copy = tmp_path / "elsewhere.hdf5"  # the same demos collected on another host
+    write_demos(copy, [make_episode(4 + i, i) for i in range(2)])
+    assert training_demos_record(copy, 2)["content_sha256"] == first_two["content_sha256"]
+    assert training_demos_record(path, 3)["content_sha256"] != first_two["content_sha256"]
+    with h5py.File(path, "a") as f:
+        f["data/demo_1/actions"][0] = 0.0  # one demonstrator step differs
+    assert training_demos_record(path, 2)["content_sha256"] != first_two["content_sha256"]
+    with pytest.raises(ValueError, match=r"a\.hdf5: holds 3 demos, the run trains on 5"):
+        training_demos_record(path, 5)

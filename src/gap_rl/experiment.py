@@ -27,6 +27,7 @@ from gap_rl.devices import device_record, resolve_device
 from gap_rl.filelock import exclusive_lock
 from gap_rl.loops.datasets import (
     CAMERAS, demos_with_features, mask_entities, policy_inputs, require_actions, select_entities,
+    training_demos_record,
 )
 from gap_rl.methods import (
     METHODS, PRETRAINABLE_POOLERS, build_policy, get_method, trainable_parameters,
@@ -355,6 +356,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
         "success_rate": evaluation["success_rate"], "successes": evaluation["successes"],
         "episodes": evaluation["episodes"], "evaluation": evaluation,
         "param_counts": trainable_parameters(policy), "provenance": provenance,
+        "demos": training_demos_record(target, cfg["num_demos"]),
         "training": {k: v for k, v in summary["fit"].items()}, "timings": timings,
         "device": device_record(device, cfg["backbone_autocast"]),
         **({"curve": curve} if snapshot_at else {}),

@@ -34,6 +34,22 @@ def demos_with_features(
     return cached_features(episodes, backbone, cameras, cache_root, dataset_fingerprint(demos_path, names))[0]
 
 
+def training_demos_record(demos_path: str | Path, num_demos: int) -> dict:
+    """Which demos a run trains on, for its result: the file, how many, their frames and the
+    content digest of :func:`~gap_rl.data.feature_cache.dataset_fingerprint` (actions, first and
+    last image per camera). Two runs with the same digest saw the same demos, wherever and on
+    whichever host their files were collected; a different digest says their data differed."""
+    from gap_rl.data import list_demos
+    from gap_rl.data.feature_cache import dataset_fingerprint
+
+    names = list_demos(demos_path)
+    if len(names) < num_demos:
+        raise ValueError(f"{demos_path}: holds {len(names)} demos, the run trains on {num_demos}")
+    fingerprint = dataset_fingerprint(demos_path, names[:num_demos])
+    return {"file": Path(demos_path).name, "num_demos": num_demos, "first": names[0], "last": names[num_demos - 1],
+            "frames": sum(fingerprint["lengths"]), "content_sha256": fingerprint["content_sha256"]}
+
+
 def features_as_float(batch: TensorDict, cameras: Sequence[str] = CAMERAS) -> TensorDict:
     """Cached features are stored fp16; training runs in fp32 (cast on the batch's device)."""
     for cam in cameras:
