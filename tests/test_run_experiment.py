@@ -1,0 +1,41 @@
+"""One grid run through ``run_experiment`` on the CPU: a synthetic Lift demo file in the shared
+folder, a few training steps, one short evaluation in the real simulator."""
+
+import json
+
+import pytest
+
+from gap_rl import experiment
+from gap_rl.loops.datasets import training_demos_record
+from test_cli import write_demos
+
+pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("quiet_random_init")]
+
+CONFIG = {
+    "task": "lift", "method": "ss", "backbone": "resnet18", "weights": None, "num_demos": 2, "seed": 0,
+    "backbone_kwargs": {"input_size": 32, "stages": 1},
+    "data": {"image_size": 32, "total_demos": 3},
+    "adapter": {"num_keypoints": 4, "hidden_channels": 8},
+    "policy": {"down_dims": [16, 32]},
+    "train": {"steps": 4, "batch_size": 4, "checkpoint_every": 2, "snapshot_at": [2]},
+    "eval": {"episodes": 1, "max_episode_steps": 10, "num_inference_steps": 2},
+}
+
+
+def test_a_run_trains_on_the_first_demos_of_the_shared_file_and_records_them(tmp_path):
+    shared = tmp_path / "shared"
+    target = experiment.shared_artifacts(experiment.with_defaults(CONFIG))[0]
+    demo_file = experiment.artifact_path(target, shared)
+    demo_file.parent.mkdir(parents=True)
+    write_demos(demo_file, n=3)  # complete: the run reads it and collects nothing
+
+    metrics = experiment.run_experiment(CONFIG, tmp_path / "run", shared)
+
+    assert metrics["demos"] == training_demos_record(demo_file, 2)
+    assert metrics["demos"]["num_demos"] == 2 and metrics["demos"]["last"] == "demo_1"
+    assert metrics["demos"]["content_sha256"] != training_demos_record(demo_file, 3)["content_sha256"]
+    assert metrics["episodes"] == 1 and 0 <= metrics["successes"] <= 1
+    assert [point["step"] for point in metrics["curve"]] == [2, 4]
+    assert metrics["provenance"]["pretrained"] is False
+    saved = json.loads((tmp_path / "run" / "policy" / "policy.json").read_text())
+    assert saved["num_demos"] == 2 and saved["method"] == "ss"
