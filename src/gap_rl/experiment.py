@@ -305,6 +305,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
         cfg["method"], _backbone_cfg(cfg), target, shared_dir / "features", num_demos=cfg["num_demos"],
         masks=True, device=device)  # target demos carry masks: the keypoint metrics use them
     timings["features_s"] = time.perf_counter() - t_features  # the target demos' feature cache (or frames)
+    demos = training_demos_record(target, cfg["num_demos"])  # what was just read, for the result
     reference = backbones[CAMERAS[0]] if e2e else frozen
     provenance = reference.provenance
     pretrained = None
@@ -356,7 +357,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
         "success_rate": evaluation["success_rate"], "successes": evaluation["successes"],
         "episodes": evaluation["episodes"], "evaluation": evaluation,
         "param_counts": trainable_parameters(policy), "provenance": provenance,
-        "demos": training_demos_record(target, cfg["num_demos"]),
+        "demos": demos,
         "training": {k: v for k, v in summary["fit"].items()}, "timings": timings,
         "device": device_record(device, cfg["backbone_autocast"]),
         **({"curve": curve} if snapshot_at else {}),
