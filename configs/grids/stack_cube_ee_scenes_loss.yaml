@@ -16,7 +16,7 @@ description: >
 extends: [stack_cube_ee_scenes_5seeds]
 axes:
   task: [stack_cube_ee]
-  seed: [0, 1, 2]
+  seed: [0, 1, 2, 3, 4]
   _arm:
     - {method: gap, proxy: {task: stack_cube_ee, entities: [cubeA, cubeB], frames: resets, num_demos: 2000}}
   proxy.terms:
