@@ -116,6 +116,7 @@ def test_a_runs_demo_record_names_the_demos_it_trains_on_and_their_content(tmp_p
     first_two = training_demos_record(path, 2)
     assert {k: first_two[k] for k in ("file", "num_demos", "first", "last", "frames")} == {
         "file": "a.hdf5", "num_demos": 2, "first": "demo_0", "last": "demo_1", "frames": 4 + 5}
+    assert (first_two["task"], first_two["episodes"]) == (None, "demos")  # a file that names neither
     copy = tmp_path / "elsewhere.hdf5"  # the same demos collected on another host
     write_demos(copy, [make_episode(4 + i, i) for i in range(2)])
     assert training_demos_record(copy, 2)["content_sha256"] == first_two["content_sha256"]

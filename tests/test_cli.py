@@ -16,13 +16,13 @@ pytestmark = pytest.mark.usefixtures("quiet_random_init")
 BACKBONE = ["--backbone", "resnet18", "--backbone-kwargs", '{"input_size": 32, "stages": 1}']
 
 
-def write_demos(path, n=3, length=20):
+def write_demos(path, n=3, length=20, env_args=None):
     episodes = synthetic_episodes(n, length, size=32)
     for ep in episodes:
         ep.set("state", torch.zeros(length, 4, dtype=torch.float64))
         ep.set("reward", torch.zeros(length, 1))
         ep.set("done", torch.zeros(length, 1, dtype=torch.bool))
-    with DemoWriter(path, {"env_name": "synthetic"}, entities=list(ENTITIES)) as writer:
+    with DemoWriter(path, env_args or {"env_name": "synthetic"}, entities=list(ENTITIES)) as writer:
         for ep in episodes:
             writer.append(ep)
     return path
@@ -34,7 +34,9 @@ def test_pretrain_train_evaluate_commands(tmp_path):
     cache = ["--cache-dir", str(tmp_path / "cache")]
     assert pretrain_cli.main(["--data", str(data), "--out", str(tmp_path / "gap"), "--steps", "6", "--batch-size", "8",
                               "--num-keypoints", "4", "--hidden", "8", *BACKBONE, *cache]) == 0
-    assert (tmp_path / "gap" / "adapter" / "adapter.json").is_file()
+    pretraining = json.loads((tmp_path / "gap" / "adapter" / "adapter.json").read_text())["pretraining"]
+    assert pretraining["data"]["file"] == "synthetic.hdf5" and pretraining["data"]["num_demos"] == 3
+    assert pretraining["data"]["task"] is None  # the file does not say, so neither does the record
 
     assert train_cli.main(["--data", str(data), "--out", str(tmp_path / "pol"), "--num-demos", "2", "--method", "gap",
                            "--adapter", str(tmp_path / "gap" / "adapter"), "--steps", "4", "--batch-size", "4",

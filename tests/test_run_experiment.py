@@ -39,3 +39,23 @@ def test_a_run_trains_on_the_first_demos_of_the_shared_file_and_records_them(tmp
     assert metrics["provenance"]["pretrained"] is False
     saved = json.loads((tmp_path / "run" / "policy" / "policy.json").read_text())
     assert saved["num_demos"] == 2 and saved["method"] == "ss"
+
+
+def test_a_gap_adapter_records_the_scene_file_it_was_pre_trained_on(tmp_path):
+    """The adapter artefact's key leaves out the proxy task and frames (its demo file's key
+    holds them), so its record must take them from the file, not from ProxyConfig's defaults."""
+    cfg = experiment.with_defaults({**CONFIG, "method": "gap", "proxy": {
+        "task": "stack_cube_ee", "frames": "resets", "num_demos": 3, "steps": 2, "batch_size": 4}})
+    _, scenes, adapter = experiment.shared_artifacts(cfg)
+    scene_file = experiment.artifact_path(scenes, tmp_path)
+    scene_file.parent.mkdir(parents=True)
+    write_demos(scene_file, n=3, length=1, env_args={
+        "env_name": "StackCube-v1", "gap_rl": {"task": "stack_cube_ee", "frames": "resets"}})
+
+    path = experiment.build_artifact(adapter, tmp_path)
+
+    record = json.loads((path / "adapter" / "adapter.json").read_text())["pretraining"]
+    assert record["data"] == training_demos_record(scene_file, 3)
+    assert record["data"]["task"] == "stack_cube_ee" and record["data"]["episodes"] == "resets"
+    assert not {"task", "frames", "num_demos"} & set(record["config"]["proxy"])
+    assert record["config"]["proxy"]["steps"] == 2

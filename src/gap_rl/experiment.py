@@ -191,7 +191,8 @@ def _pretrain_gap_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Pat
     adapter = read_section(AdapterConfig, c["adapter"], "adapter")
     entities = select_entities(episodes, mask_entities(demos_path), proxy.entities)
     pretrain_gap(episodes, entities, out, proxy, adapter, cameras=CAMERAS,
-                 backbone_meta=backbone_meta(c["backbone"], backbone), device=device)
+                 backbone_meta=backbone_meta(c["backbone"], backbone), device=device,
+                 data=training_demos_record(demos_path, len(episodes)))
 
 
 def _pretrain_policy_artifact(c: dict, demos_path: Path, out: Path, shared_dir: Path, device=None) -> None:

@@ -45,7 +45,8 @@ def main(argv=None) -> int:
     from torchrl.record.loggers.csv import CSVLogger
 
     from gap_rl.devices import device_record, resolve_device
-    from gap_rl.loops.datasets import default_cache_dir, demos_with_features, mask_entities, select_entities
+    from gap_rl.loops.datasets import (default_cache_dir, demos_with_features, mask_entities, select_entities,
+                                       training_demos_record)
     from gap_rl.loops.pretrain import pretrain_gap
     from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
 
@@ -59,7 +60,7 @@ def main(argv=None) -> int:
     adapter = AdapterConfig(num_keypoints=args.num_keypoints, hidden_channels=args.hidden)
     logger = CSVLogger("pretrain", log_dir=args.out)
     summary = pretrain_gap(episodes, entities, args.out, proxy, adapter, backbone_meta=backbone_meta(bb_cfg, backbone),
-                           logger=logger, device=device)
+                           logger=logger, device=device, data=training_demos_record(args.data, len(episodes)))
     report = {k: summary[k] for k in ("keypoints_before", "keypoints_after") if k in summary}
     print(json.dumps({"adapter": f"{args.out}/adapter", "backbone_pretrained": backbone.provenance["pretrained"],
                       **device_record(device, args.backbone_autocast), **report}, indent=1))

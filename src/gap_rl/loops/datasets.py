@@ -46,8 +46,19 @@ def training_demos_record(demos_path: str | Path, num_demos: int) -> dict:
     if len(names) < num_demos:
         raise ValueError(f"{demos_path}: holds {len(names)} demos, the run trains on {num_demos}")
     fingerprint = dataset_fingerprint(demos_path, names[:num_demos])
-    return {"file": Path(demos_path).name, "num_demos": num_demos, "first": names[0], "last": names[num_demos - 1],
-            "frames": sum(fingerprint["lengths"]), "content_sha256": fingerprint["content_sha256"]}
+    return {"file": Path(demos_path).name, **file_origin(demos_path), "num_demos": num_demos, "first": names[0],
+            "last": names[num_demos - 1], "frames": sum(fingerprint["lengths"]),
+            "content_sha256": fingerprint["content_sha256"]}
+
+
+def file_origin(demos_path: str | Path) -> dict:
+    """The task a demo file was collected on and its kind of episodes, as the file records
+    them (``env_args["gap_rl"]``): ``{"task": name or None, "episodes": "demos" | "resets"}``.
+    Files from before scene collection say no kind; theirs are the expert's demos."""
+    from gap_rl.data import dataset_info
+
+    ours = (dataset_info(demos_path)["env_args"] or {}).get("gap_rl") or {}
+    return {"task": ours.get("task"), "episodes": ours.get("frames", "demos")}
 
 
 def features_as_float(batch: TensorDict, cameras: Sequence[str] = CAMERAS) -> TensorDict:
@@ -84,9 +95,7 @@ def select_entities(episodes, all_entities: list[str], chosen, cameras: Sequence
 def require_actions(demos_path: str | Path) -> None:
     """Refuse a file whose actions are not a demonstrator's: scenes collected with
     ``--frames resets`` (:mod:`gap_rl.envs.experts.scenes`) only hold the robot still."""
-    from gap_rl.data import dataset_info
-
-    frames = ((dataset_info(demos_path)["env_args"] or {}).get("gap_rl") or {}).get("frames", "demos")
+    frames = file_origin(demos_path)["episodes"]
     if frames != "demos":
         raise ValueError(f"{demos_path}: its episodes are {frames!r} frames without an expert's actions "
                          f"(env_args gap_rl.frames); a policy needs demos. Use it for GAP pre-training only.")

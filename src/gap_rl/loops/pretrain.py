@@ -20,6 +20,9 @@ from gap_rl.models.adapters.io import save_adapters
 from gap_rl.objectives import GAPLoss
 from gap_rl.transforms.keypoints import adapter_modules
 
+# ProxyConfig fields that say which file the episodes come from (see pretrain_gap's data)
+PROXY_FILE_FIELDS = ("task", "frames", "num_demos")
+
 
 @torch.no_grad()
 def keypoint_quality(adapters: dict, episodes: Sequence[TensorDictBase], cameras, entities) -> dict:
@@ -52,12 +55,15 @@ def pretrain_gap(
     logger=None,
     stop_after: int | None = None,
     device: torch.device | str | None = None,
+    data: dict | None = None,
 ) -> dict:
     """Train adapters with GAPLoss on episodes carrying ``(cam, "features")`` and ``(cam, "masks")``.
 
     ``proxy`` (steps, batch size, lr, the loss's terms and weights, seed) and ``adapter``
     (keypoints, width, temperature) are the run config's sections, whose defaults are the
-    grid's. The last ``holdout_episodes`` episodes are held out for the keypoint-quality
+    grid's; their fields naming the proxy file (task, frames, num_demos) are not recorded,
+    since the episodes may come from anywhere: ``data`` records the file instead
+    (:func:`~gap_rl.loops.datasets.training_demos_record`). The last ``holdout_episodes`` episodes are held out for the keypoint-quality
     report, and more before them while they hold fewer than ``min_holdout_frames`` frames
     and are fewer than half the episodes (a file of one-frame reset scenes would otherwise
     be scored on one frame). Saves the adapters (see :mod:`gap_rl.models.adapters.io`) in ``out_dir/adapter``
@@ -92,8 +98,10 @@ def pretrain_gap(
                         log_every=min(50, proxy.steps))
     result = fit(loss, buffer, fit_cfg, Path(out_dir) / "train", logger=logger, desc="gap",
                  prepare=lambda b: features_as_float(b, cameras), stop_after=stop_after, device=device)
-    summary = {"config": {"proxy": asdict(proxy), "adapter": asdict(adapter), "cameras": cameras,
+    trained_on = {k: v for k, v in asdict(proxy).items() if k not in PROXY_FILE_FIELDS}
+    summary = {"config": {"proxy": trained_on, "adapter": asdict(adapter), "cameras": cameras,
                           "holdout_episodes": holdout_episodes},
+               **({"data": data} if data is not None else {}),
                "fit": {k: v for k, v in result.items() if k != "ema"}}
     if not result["finished"]:
         return summary
