@@ -33,10 +33,11 @@ def test_pretrain_train_evaluate_commands(tmp_path):
     data = write_demos(tmp_path / "synthetic.hdf5")
     cache = ["--cache-dir", str(tmp_path / "cache")]
     assert pretrain_cli.main(["--data", str(data), "--out", str(tmp_path / "gap"), "--steps", "6", "--batch-size", "8",
-                              "--num-keypoints", "4", "--hidden", "8", *BACKBONE, *cache]) == 0
+                              "--num-keypoints", "4", "--hidden", "8", "--delta-min", "0.1", *BACKBONE, *cache]) == 0
     pretraining = json.loads((tmp_path / "gap" / "adapter" / "adapter.json").read_text())["pretraining"]
     assert pretraining["data"]["file"] == "synthetic.hdf5" and pretraining["data"]["num_demos"] == 3
     assert pretraining["data"]["task"] is None  # the file does not say, so neither does the record
+    assert pretraining["config"]["proxy"]["delta_min"] == 0.1 and pretraining["config"]["proxy"]["lambda_div"] == 2.0
 
     assert train_cli.main(["--data", str(data), "--out", str(tmp_path / "pol"), "--num-demos", "2", "--method", "gap",
                            "--adapter", str(tmp_path / "gap" / "adapter"), "--steps", "4", "--batch-size", "4",

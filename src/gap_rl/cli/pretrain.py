@@ -37,6 +37,13 @@ def main(argv=None) -> int:
     p.add_argument("--num-keypoints", type=int, default=ADAPTER.num_keypoints)
     p.add_argument("--hidden", type=int, default=ADAPTER.hidden_channels, help="adapter hidden channels")
     p.add_argument("--seed", type=int, default=PROXY.seed)
+    loss = p.add_argument_group("GAP loss (defaults: the paper's)")
+    for term in GAP_TERMS:
+        loss.add_argument(f"--lambda-{term}", type=float, default=getattr(PROXY, f"lambda_{term}"))
+    loss.add_argument("--delta-min", type=float, default=PROXY.delta_min,
+                      help="the div term's minimum keypoint spacing, in [-1, 1] image units")
+    loss.add_argument("--spread-scale", type=float, default=PROXY.spread_scale,
+                      help="spread target: this times sqrt(mask area / pi)")
     p.add_argument("--cache-dir", default=None, help="feature cache (default ~/.cache/gap_rl/features)")
     add_backbone_args(p)
     add_device_arg(p)
@@ -56,7 +63,8 @@ def main(argv=None) -> int:
     episodes = demos_with_features(args.data, backbone, args.cache_dir or default_cache_dir(), num_demos=args.num_demos)
     entities = select_entities(episodes, mask_entities(args.data), args.entities)
     proxy = ProxyConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, terms=list(args.terms),
-                        entities=args.entities, seed=args.seed)
+                        entities=args.entities, seed=args.seed, delta_min=args.delta_min,
+                        spread_scale=args.spread_scale, **{f"lambda_{t}": getattr(args, f"lambda_{t}") for t in GAP_TERMS})
     adapter = AdapterConfig(num_keypoints=args.num_keypoints, hidden_channels=args.hidden)
     logger = CSVLogger("pretrain", log_dir=args.out)
     summary = pretrain_gap(episodes, entities, args.out, proxy, adapter, backbone_meta=backbone_meta(bb_cfg, backbone),
