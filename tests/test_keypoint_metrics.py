@@ -7,6 +7,7 @@ import torch
 from gap_rl.keypoint_metrics import (
     collapse_fraction,
     keypoint_report,
+    mask_sizes,
     min_pairwise_distance,
     on_mask_fraction,
     spread_ratio,
@@ -160,3 +161,19 @@ def test_single_keypoint_groups_report_no_collapse_values():
     cam = keypoint_report({"a": kp}, {"a": masks})["cameras"]["a"]
     assert cam["entities"]["entity0"]["min_pairwise_distance"] is None
     assert cam["entities"]["entity1"]["on_mask"] == 1.0
+
+
+def test_mask_sizes_are_medians_over_the_samples_where_an_entity_is_visible():
+    masks = torch.zeros(3, 2, 84, 84, dtype=torch.bool)
+    masks[0, 0, :10, :10] = True  # 100 px
+    masks[1, 0, :2, :2] = True  # 4 px
+    masks[2, 0, :5, :5] = True  # 25 px: the median
+    masks[0, 1, :42] = True  # entity 1 only in sample 0: half the image
+    sizes = mask_sizes(masks, spread_scale=0.5)
+    assert sizes["visible_fraction"].tolist() == pytest.approx([1.0, 1 / 3])
+    assert sizes["pixels"].tolist() == [25.0, 84 * 42]
+    radius = math.sqrt(25 * 4 / 84**2 / math.pi)  # a 5 x 5 px square in the 2-wide image plane
+    assert sizes["equivalent_radius"].tolist() == pytest.approx([radius, math.sqrt(2 / math.pi)], rel=1e-5)
+    assert sizes["spread_target"].tolist() == pytest.approx([0.5 * radius, 0.5 * math.sqrt(2 / math.pi)], rel=1e-5)
+    masks[:, 1] = False
+    assert math.isnan(mask_sizes(masks)["pixels"][1]) and mask_sizes(masks)["visible_fraction"][1] == 0

@@ -121,6 +121,28 @@ def target_spread(masks: torch.Tensor, spread_scale: float = SPREAD_SCALE) -> tu
     return spread_scale * (area / math.pi).sqrt(), valid
 
 
+def mask_sizes(masks: torch.Tensor, spread_scale: float = SPREAD_SCALE) -> dict[str, torch.Tensor]:
+    """How large each entity appears, in the units of ``delta_min``: ``[M]`` tensors.
+
+    ``visible_fraction``; over the samples where the entity is visible, the median
+    ``pixels`` of its mask, the median ``equivalent_radius`` ``sqrt(A / pi)`` (image-plane
+    units, the image is 2 wide) and the median ``spread_target`` GAPLoss asks of its group.
+    An entity whose diameter ``2 * equivalent_radius`` is below ``delta_min`` cannot hold
+    even two of its keypoints at that spacing. NaN where the entity is never visible.
+    """
+    if masks.dim() != 4 or masks.dtype != torch.bool:
+        raise ValueError(f"masks must be bool [N, M, H, W], got {masks.dtype} {tuple(masks.shape)}")
+    radius, valid = target_spread(masks, spread_scale=1.0)
+    pixels = masks.flatten(-2).sum(-1).float()
+
+    def visible_median(values: torch.Tensor) -> torch.Tensor:
+        return torch.stack([values[valid[:, i], i].median() if valid[:, i].any() else values.new_tensor(float("nan"))
+                            for i in range(values.shape[1])])
+
+    return {"visible_fraction": valid.float().mean(0), "pixels": visible_median(pixels),
+            "equivalent_radius": visible_median(radius), "spread_target": spread_scale * visible_median(radius)}
+
+
 def spread_ratio(keypoints: torch.Tensor, masks: torch.Tensor, spread_scale: float = SPREAD_SCALE) -> torch.Tensor:
     """Per entity, the mean over visible samples of ``sigma_p / sigma_target``, ``[M]``.
 
