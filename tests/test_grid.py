@@ -487,7 +487,7 @@ def test_ray_launcher_local_instance(tmp_path):
 
 
 SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "curve": 2, "smoke": 2,
-           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "stack_cube_ee_scenes_place_sphere": 6, "stack_cube_ee_scenes_50demos": 20, "stack_cube_ee_scenes_loss": 15, "paper": 288, "square_100": 9, "loss_ablation": 21,
+           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "stack_cube_ee_scenes_place_sphere": 6, "stack_cube_ee_scenes_50demos": 20, "stack_cube_ee_scenes_loss": 15, "stack_cube_ee_scenes_dmin": 6, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
@@ -647,6 +647,19 @@ def test_stack_cube_ee_scenes_loss_drops_one_gap_term_from_the_5seeds_grids_gap_
         own = next(c for c in reference.values() if c["seed"] == cfg["seed"])
         assert own["proxy"]["terms"] == ["center", "spread", "div"]
         assert {**cfg, "proxy": {**cfg["proxy"], "terms": own["proxy"]["terms"]}} == own
+
+
+def test_stack_cube_ee_scenes_dmin_moves_only_delta_min_from_the_5seeds_grids_gap_runs():
+    reference = {r.id: r.config for r in load_grid("stack_cube_ee_scenes_5seeds").runs
+                 if r.config["method"] == "gap" and r.config["seed"] < 3}
+    runs = {r.id: r.config for r in load_grid("stack_cube_ee_scenes_dmin").runs}
+    assert {i: c for i, c in runs.items() if i in reference} == reference  # delta_min 0.15: reused
+    new = [c for i, c in runs.items() if i not in reference]
+    assert sorted(c["seed"] for c in new) == [0, 1, 2]
+    for cfg in new:
+        own = next(c for c in reference.values() if c["seed"] == cfg["seed"])
+        assert "delta_min" not in own["proxy"] and cfg["proxy"]["delta_min"] == 0.05
+        assert {**cfg, "proxy": {k: v for k, v in cfg["proxy"].items() if k != "delta_min"}} == own
 
 
 def test_stack_cube_ee_scenes_16k_is_seed_0_of_the_3seeds_grid_through_the_whole_schedule():
