@@ -9,7 +9,7 @@ median equivalent radius ``sqrt(A / pi)``, the spread GAPLoss asks of its group 
 diameter over ``delta_min``. Example (docs/results/stack_cube/scenes_loss/)::
 
     python bench/mask_sizes.py results/_shared/demos/stack_cube_ee-demos-29d45d5595a4.hdf5 \\
-        --num-demos 2000 --last 200 --out docs/results/stack_cube/scenes_loss/mask_sizes.json
+        --num-demos 2000 --last 200 --out docs/results/stack_cube/scenes_loss/mask_sizes_scenes.json
 """
 
 from __future__ import annotations

@@ -63,8 +63,8 @@ def main(argv=None) -> int:
     episodes = demos_with_features(args.data, backbone, args.cache_dir or default_cache_dir(), num_demos=args.num_demos)
     entities = select_entities(episodes, mask_entities(args.data), args.entities)
     proxy = ProxyConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, terms=list(args.terms),
-                        entities=args.entities, seed=args.seed, delta_min=args.delta_min,
-                        spread_scale=args.spread_scale, **{f"lambda_{t}": getattr(args, f"lambda_{t}") for t in GAP_TERMS})
+                        entities=args.entities, seed=args.seed, delta_min=args.delta_min, spread_scale=args.spread_scale,
+                        **{f"lambda_{t}": getattr(args, f"lambda_{t}") for t in GAP_TERMS})
     adapter = AdapterConfig(num_keypoints=args.num_keypoints, hidden_channels=args.hidden)
     logger = CSVLogger("pretrain", log_dir=args.out)
     summary = pretrain_gap(episodes, entities, args.out, proxy, adapter, backbone_meta=backbone_meta(bb_cfg, backbone),
