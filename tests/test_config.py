@@ -47,8 +47,8 @@ def test_defaults_fill_what_is_not_given_and_ints_are_accepted_as_floats():
 def test_gap_loss_settings_from_a_grid_file_reach_pretraining(monkeypatch, tmp_path):
     seen = {}
 
-    def fake_pretrain(episodes, entities, out, proxy, adapter, *, backbone_meta, cameras, device=None):
-        seen.update(vars(proxy))
+    def fake_pretrain(episodes, entities, out, proxy, adapter, *, backbone_meta, cameras, device=None, data=None):
+        seen.update(vars(proxy), data=data)
 
     monkeypatch.setattr("gap_rl.loops.pretrain.pretrain_gap", fake_pretrain)
     monkeypatch.setattr("gap_rl.models.backbones.factory.backbone_from_config",
@@ -56,6 +56,7 @@ def test_gap_loss_settings_from_a_grid_file_reach_pretraining(monkeypatch, tmp_p
     monkeypatch.setattr(experiment, "demos_with_features", lambda *a, **k: [])
     monkeypatch.setattr(experiment, "mask_entities", lambda path: ["cube", "robot"])
     monkeypatch.setattr(experiment, "select_entities", lambda eps, names, chosen: names)
+    monkeypatch.setattr(experiment, "training_demos_record", lambda path, n: {"file": path.name, "num_demos": n})
     monkeypatch.setattr(experiment, "backbone_meta", lambda *a: {}, raising=False)
     monkeypatch.setattr("gap_rl.models.backbones.factory.backbone_meta", lambda *a: {})
     cfg = {"task": "can", "method": "gap", "backbone": "resnet18", "num_demos": 2,
@@ -68,6 +69,7 @@ def test_gap_loss_settings_from_a_grid_file_reach_pretraining(monkeypatch, tmp_p
     experiment._pretrain_gap_artifact(art.config, tmp_path / "demos.hdf5", tmp_path / "out", tmp_path)
     assert (seen["lambda_center"], seen["lambda_spread"], seen["lambda_div"], seen["delta_min"],
             seen["spread_scale"]) == (1.5, 0.25, 4.0, 0.1, 0.6)
+    assert seen["data"] == {"file": "demos.hdf5", "num_demos": 0}  # the proxy file, recorded with the adapter
 
 
 def test_a_typo_in_a_grid_file_stops_the_grid_before_anything_runs(tmp_path):
