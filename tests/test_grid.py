@@ -26,7 +26,7 @@ from gap_rl.grid import launchers
 from gap_rl.grid.api import ExperimentAPI, real_api, real_api_available
 from gap_rl.grid.launchers import InlineLauncher, ProcessLauncher, make_launcher
 from gap_rl.grid.runner import execute_plan, format_plan, make_plan, run_status
-from gap_rl.grid.spec import GridError, expand_grid, filter_runs, load_grid, parse_filters, run_id
+from gap_rl.grid.spec import GridError, expand_grid, filter_runs, keys_no_run_sets, load_grid, parse_filters, run_id
 
 REPO = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
@@ -243,6 +243,15 @@ def test_only_filters():
     assert len(filter_runs(runs, parse_filters(["proxy.terms=[div,center,spread]"]))) == 8
     with pytest.raises(GridError, match="key=value"):
         parse_filters(["method"])
+
+
+def test_only_keeps_the_runs_that_set_a_key_some_runs_leave_out():
+    grid = smoke_like(axes={"seed": [0], "_arm": [{"proxy": {"delta_min": 0.05}}, {"method": "ss"}]})
+    runs = expand_grid(grid, "x").runs
+    kept = filter_runs(runs, parse_filters(["proxy.delta_min=0.05"]))
+    assert [r.config["proxy"]["delta_min"] for r in kept] == [0.05]
+    assert filter_runs(runs, parse_filters(["proxy.delta_min=0.15"])) == []  # the other run leaves it unset
+    assert keys_no_run_sets(runs, parse_filters(["proxy.delta_min=0.15", "proxy.dmin=1"])) == ["proxy.dmin"]
 
 
 # ---------------------------------------------------------------- execution

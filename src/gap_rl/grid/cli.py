@@ -9,7 +9,7 @@ from pathlib import Path
 
 from gap_rl.grid.api import ApiUnavailable, load_api, real_api_available
 from gap_rl.devices import DeviceError, check_device_name
-from gap_rl.grid.spec import GridError, filter_runs, load_grid, parse_filters, with_where
+from gap_rl.grid.spec import GridError, filter_runs, keys_no_run_sets, load_grid, parse_filters, with_where
 
 __all__ = ["run_main", "report_main", "more_episodes_main", "export_runs_main"]
 
@@ -64,9 +64,13 @@ def _silence_progress_bars() -> None:
 def _selected_runs(grid_name: str, only: list[str], device: str | None = None) -> tuple:
     """``--grid``'s grid and its runs, kept by ``--only`` and placed by ``--device``."""
     grid = load_grid(grid_name)
-    runs = filter_runs(grid.runs, parse_filters(only))
+    filters = parse_filters(only)
+    runs = filter_runs(grid.runs, filters)
     if not runs:
-        raise GridError(f"grid {grid.name}: no run matches the --only filters")
+        unset = keys_no_run_sets(grid.runs, filters)
+        why = (f"; no run's config sets {unset} (keys match the configs as the grid file writes them, "
+               f"defaults are not filled in)") if unset else ""
+        raise GridError(f"grid {grid.name}: no run matches the --only filters{why}")
     if device is not None:
         runs = with_where(runs, device=check_device_name(device))
     return grid, runs

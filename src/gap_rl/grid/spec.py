@@ -384,11 +384,22 @@ def parse_filters(items: list[str] | None) -> dict[str, list]:
 
 
 def filter_runs(runs: list[Run], filters: dict[str, list]) -> list[Run]:
+    """The runs whose config sets every filtered key to one of its values. Keys are read from
+    the configs as the grid file writes them: a run that leaves a key to its default does
+    not set it, so it does not match."""
+    absent = object()
+
     def ok(run: Run) -> bool:
         for path, wanted in filters.items():
-            have = get_path(run.config, path, default=_MISSING)
-            if have is _MISSING or not any(_same(have, w) for w in wanted):
+            have = get_path(run.config, path, default=absent)
+            if have is absent or not any(_same(have, w) for w in wanted):
                 return False
         return True
 
     return [r for r in runs if ok(r)]
+
+
+def keys_no_run_sets(runs: list[Run], filters: dict[str, list]) -> list[str]:
+    """The filtered keys that no run's config sets (a typo, or a key left to its default)."""
+    absent = object()
+    return [path for path in filters if all(get_path(r.config, path, default=absent) is absent for r in runs)]
