@@ -61,6 +61,7 @@ ID_FIELDS = ("task", "method", "backbone", "num_demos", "seed")
 #: (so its id), and open to ``bench/run.py`` overrides such as ``--device``
 WHERE_KEYS = ("device",)
 _MISSING = object()
+_UNSET = object()  # get_path's answer for a key a config does not set (``_MISSING`` means: raise)
 
 
 class GridError(ValueError):
@@ -172,10 +173,9 @@ def matches(cfg: dict, pattern: dict) -> bool:
     A list pattern value matches when the config value equals the list itself (e.g. a
     term subset) or any one of its elements.
     """
-    absent = object()
     for path, want in _flatten(pattern).items():
-        have = get_path(cfg, path, default=absent)
-        if have is absent:
+        have = get_path(cfg, path, default=_UNSET)
+        if have is _UNSET:
             return False
         if _same(have, want):
             continue
@@ -387,12 +387,11 @@ def filter_runs(runs: list[Run], filters: dict[str, list]) -> list[Run]:
     """The runs whose config sets every filtered key to one of its values. Keys are read from
     the configs as the grid file writes them: a run that leaves a key to its default does
     not set it, so it does not match."""
-    absent = object()
 
     def ok(run: Run) -> bool:
         for path, wanted in filters.items():
-            have = get_path(run.config, path, default=absent)
-            if have is absent or not any(_same(have, w) for w in wanted):
+            have = get_path(run.config, path, default=_UNSET)
+            if have is _UNSET or not any(_same(have, w) for w in wanted):
                 return False
         return True
 
@@ -401,5 +400,4 @@ def filter_runs(runs: list[Run], filters: dict[str, list]) -> list[Run]:
 
 def keys_no_run_sets(runs: list[Run], filters: dict[str, list]) -> list[str]:
     """The filtered keys that no run's config sets (a typo, or a key left to its default)."""
-    absent = object()
-    return [path for path in filters if all(get_path(r.config, path, default=absent) is absent for r in runs)]
+    return [path for path in filters if all(get_path(r.config, path, default=_UNSET) is _UNSET for r in runs)]
