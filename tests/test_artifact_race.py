@@ -1,6 +1,7 @@
 """Two grid workers that need the same shared artefact: one builds it, the other waits
 and only reads it; a complete demo file is never reopened for writing; the feature
-cache key depends on the frames, not on the file's mtime or path."""
+cache key depends on the frames, not on the file's mtime or path, and is read once per file
+state."""
 
 import multiprocessing as mp
 import os
@@ -107,6 +108,29 @@ def test_feature_cache_key_follows_the_frames_not_the_mtime(tmp_path):
         f["data/demo_1/obs/agentview_image"][-1] = 0  # one changed frame
     assert dataset_fingerprint(path, names) != first
     assert dataset_fingerprint(path, names[:1]) != first
+
+
+def test_the_fingerprint_is_read_once_per_file_state(tmp_path, monkeypatch):
+    path = write_demos(tmp_path / "a.hdf5", [make_episode(4, i) for i in range(2)])
+    names = list_demos(path)
+    opened = []
+    real_open = h5py.File
+
+    def counting_open(name, *args, **kwargs):
+        opened.append(str(name))
+        return real_open(name, *args, **kwargs)
+
+    monkeypatch.setattr(h5py, "File", counting_open)
+    first = dataset_fingerprint(path, names)
+    first["lengths"].append(99)  # a caller's edit must not reach the next caller
+    second = dataset_fingerprint(path, names)
+    assert len(opened) == 1 and second["lengths"] == [4, 4]
+    dataset_fingerprint(path, names[:1])  # another selection is its own digest
+    assert len(opened) == 2
+    with real_open(path, "a") as f:
+        f["data/demo_0/actions"][0] = 7.0
+    changed = dataset_fingerprint(path, names)
+    assert len(opened) == 3 and changed["content_sha256"] != second["content_sha256"]
 
 
 def test_a_runs_demo_record_names_the_demos_it_trains_on_and_their_content(tmp_path):

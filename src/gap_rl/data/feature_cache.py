@@ -10,6 +10,7 @@ folder, then renamed), so an interrupted build leaves nothing half-written behin
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -57,10 +58,21 @@ def dataset_fingerprint(path: str | Path, demo_names: Sequence[str]) -> dict:
     and a digest of their content (actions and the first and last image of each camera).
 
     Neither the path nor the file's mtime is part of it: the same demos elsewhere, or a
-    file reopened without changing these demos, keep their cache entry.
+    file reopened without changing these demos, keep their cache entry. Within one process
+    the digest is read once per file state (a run asks for it for its feature cache and
+    again for its result); any write to the file, which changes its stat, reads it anew.
     """
+    stat = os.stat(path)
+    state = (str(Path(path).resolve()), stat.st_ino, stat.st_size, stat.st_mtime_ns, stat.st_ctime_ns)
+    fingerprint = _fingerprint_of_state(state, tuple(demo_names))
+    return {**fingerprint, "demos": list(fingerprint["demos"]), "lengths": list(fingerprint["lengths"])}
+
+
+@functools.lru_cache(maxsize=8)
+def _fingerprint_of_state(state: tuple, demo_names: tuple[str, ...]) -> dict:
     import h5py
 
+    path = state[0]
     digest = hashlib.sha256()
     lengths = []
     with h5py.File(path, "r") as f:
