@@ -496,7 +496,7 @@ def test_ray_launcher_local_instance(tmp_path):
 
 
 SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "curve": 2, "smoke": 2,
-           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "stack_cube_ee_scenes_place_sphere": 6, "stack_cube_ee_scenes_50demos": 20, "stack_cube_ee_scenes_loss": 15, "stack_cube_ee_scenes_dmin": 6, "paper": 288, "square_100": 9, "loss_ablation": 21,
+           "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "stack_cube_ee_scenes_place_sphere": 6, "stack_cube_ee_scenes_50demos": 20, "stack_cube_ee_scenes_loss": 15, "stack_cube_ee_scenes_dmin": 6, "stack_cube_ee_scenes_afa": 15, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
 
@@ -669,6 +669,20 @@ def test_stack_cube_ee_scenes_dmin_moves_only_delta_min_from_the_5seeds_grids_ga
         own = next(c for c in reference.values() if c["seed"] == cfg["seed"])
         assert "delta_min" not in own["proxy"] and cfg["proxy"]["delta_min"] == 0.05
         assert {**cfg, "proxy": {k: v for k, v in cfg["proxy"].items() if k != "delta_min"}} == own
+
+
+def test_stack_cube_ee_scenes_afa_adds_afa_to_the_5seeds_grids_runs_in_the_same_folder():
+    reference = load_grid("stack_cube_ee_scenes_5seeds")
+    grid = load_grid("stack_cube_ee_scenes_afa")
+    assert grid.name == reference.name  # one results folder: the GAP and SS runs count as done
+    runs = {r.id: r.config for r in grid.runs}
+    assert {i: c for i, c in runs.items() if i in {r.id for r in reference.runs}} == {
+        r.id: r.config for r in reference.runs}
+    new = [c for i, c in runs.items() if i not in {r.id for r in reference.runs}]
+    assert sorted(c["seed"] for c in new) == [0, 1, 2, 3, 4]
+    for cfg in new:
+        ss = next(r.config for r in reference.runs if (r.config["method"], r.config["seed"]) == ("ss", cfg["seed"]))
+        assert cfg["method"] == "afa" and {**cfg, "method": "ss"} == ss
 
 
 def test_stack_cube_ee_scenes_16k_is_seed_0_of_the_3seeds_grid_through_the_whole_schedule():
