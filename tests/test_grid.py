@@ -675,13 +675,13 @@ def test_stack_cube_ee_scenes_afa_adds_afa_to_the_5seeds_grids_runs_in_the_same_
     reference = load_grid("stack_cube_ee_scenes_5seeds")
     grid = load_grid("stack_cube_ee_scenes_afa")
     assert grid.name == reference.name  # one results folder: the GAP and SS runs count as done
+    reused = {r.id: r.config for r in reference.runs}
     runs = {r.id: r.config for r in grid.runs}
-    assert {i: c for i, c in runs.items() if i in {r.id for r in reference.runs}} == {
-        r.id: r.config for r in reference.runs}
-    new = [c for i, c in runs.items() if i not in {r.id for r in reference.runs}]
+    assert {i: c for i, c in runs.items() if i in reused} == reused
+    new = [c for i, c in runs.items() if i not in reused]
     assert sorted(c["seed"] for c in new) == [0, 1, 2, 3, 4]
     for cfg in new:
-        ss = next(r.config for r in reference.runs if (r.config["method"], r.config["seed"]) == ("ss", cfg["seed"]))
+        ss = next(c for c in reused.values() if (c["method"], c["seed"]) == ("ss", cfg["seed"]))
         assert cfg["method"] == "afa" and {**cfg, "method": "ss"} == ss
 
 
