@@ -154,6 +154,17 @@ def test_row_labels_give_proxy_settings_only_to_methods_that_read_them(tmp_path)
         "GAP, adapter frozen (VC-1) [proxy lift]", "VC-1 + SS"]
 
 
+def test_a_row_that_leaves_a_setting_out_is_labelled_with_its_default(tmp_path):
+    from gap_rl.config import ProxyConfig
+
+    root = tmp_path / "dmin"
+    write_result(root, make_cfg("can", "gap", "vc1", 30, 0), 0.4)
+    write_result(root, make_cfg("can", "gap", "vc1", 30, 0, proxy={"delta_min": 0.05}), 0.3)
+    (block,) = build_tables(results_of(root))
+    assert sorted(r.label for r in block.rows) == [
+        "GAP (VC-1) [delta_min=0.05]", f"GAP (VC-1) [delta_min={ProxyConfig().delta_min}]"]
+
+
 def test_failed_and_stale_runs_are_listed(tmp_path):
     root = tmp_path / "g"
     good = write_result(root, make_cfg("can", "gap", "vc1", 15, 0), 0.5)

@@ -106,8 +106,19 @@ def _tells_apart(cfg: dict, path: str) -> bool:
     return not (path.startswith("proxy.") and method is not None and not method.reads_proxy)
 
 
+def _value_or_default(cfg: dict, path: str):
+    """``path``'s value in a grid's config, or the run config's default where the grid leaves it
+    out (a row of ``delta_min`` 0.05 beside one that never set it is 0.05 against 0.15, not None)."""
+    try:
+        return get_path(cfg, path)
+    except KeyError:
+        from gap_rl.config import RunConfig
+
+        return get_path(RunConfig().to_dict(), path, None)
+
+
 def row_label(cfg: dict, paths: list[str]) -> str:
-    extra = [_fmt_value(p, get_path(cfg, p, None)) for p in paths if _tells_apart(cfg, p)]
+    extra = [_fmt_value(p, _value_or_default(cfg, p)) for p in paths if _tells_apart(cfg, p)]
     return base_label(cfg) + (f" [{', '.join(extra)}]" if extra else "")
 
 
