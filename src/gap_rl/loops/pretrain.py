@@ -64,10 +64,11 @@ def pretrain_gap(
     grid's; their fields naming the proxy file (task, frames, num_demos) are not recorded,
     since the episodes may come from anywhere: ``data`` records the file instead
     (:func:`~gap_rl.loops.datasets.training_demos_record`). The last ``holdout_episodes``
-    episodes are held out for the keypoint-quality report, and more before them while they hold fewer than ``min_holdout_frames`` frames
-    and are fewer than half the episodes (a file of one-frame reset scenes would otherwise
-    be scored on one frame). Saves the adapters (see :mod:`gap_rl.models.adapters.io`) in ``out_dir/adapter``
-    and returns a summary with the report before and after training. The adapters are
+    episodes are held out for the keypoint-quality report, and more before them while they
+    hold fewer than ``min_holdout_frames`` frames and are fewer than half the episodes (a
+    file of one-frame reset scenes would otherwise be scored on one frame). Saves the
+    adapters (see :mod:`gap_rl.models.adapters.io`) in ``out_dir/adapter`` and returns a
+    summary with the report before and after training. The adapters are
     built on the host (the same init on every device) and train on ``device``
     (default ``"auto"``).
     """
