@@ -63,16 +63,16 @@ def dataset_fingerprint(path: str | Path, demo_names: Sequence[str]) -> dict:
     again for its result); any write to the file, which changes its stat, reads it anew.
     """
     stat = os.stat(path)
-    state = (str(Path(path).resolve()), stat.st_ino, stat.st_size, stat.st_mtime_ns, stat.st_ctime_ns)
-    fingerprint = _fingerprint_of_state(state, tuple(demo_names))
+    file_state = (stat.st_ino, stat.st_size, stat.st_mtime_ns, stat.st_ctime_ns)
+    fingerprint = _read_fingerprint(str(Path(path).resolve()), file_state, tuple(demo_names))
     return {**fingerprint, "demos": list(fingerprint["demos"]), "lengths": list(fingerprint["lengths"])}
 
 
 @functools.lru_cache(maxsize=8)
-def _fingerprint_of_state(state: tuple, demo_names: tuple[str, ...]) -> dict:
+def _read_fingerprint(path: str, file_state: tuple, demo_names: tuple[str, ...]) -> dict:
+    """``file_state`` is only part of the cache key: a changed file is a new entry."""
     import h5py
 
-    path = state[0]
     digest = hashlib.sha256()
     lengths = []
     with h5py.File(path, "r") as f:
