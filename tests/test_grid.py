@@ -495,7 +495,7 @@ def test_ray_launcher_local_instance(tmp_path):
 # ---------------------------------------------------------------- the shipped grids
 
 
-SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "curve": 2, "smoke": 2,
+SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "default_afa_narrow": 20, "curve": 2, "smoke": 2,
            "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "stack_cube_ee_scenes_place_sphere": 6, "stack_cube_ee_scenes_50demos": 20, "stack_cube_ee_scenes_loss": 15, "stack_cube_ee_scenes_dmin": 6, "stack_cube_ee_scenes_afa": 15, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
@@ -543,6 +543,22 @@ def test_default_afa30_is_default_afa_at_30_demos_beside_the_8_seed_runs():
     by_key = {(r.config["method"], r.config["seed"]): r.config for r in afa15.runs}
     for r in afa30.runs:
         assert {**r.config, "num_demos": 15} == by_key[(r.config["method"], r.config["seed"])]
+
+
+def test_default_afa_narrow_adds_a_32_wide_afa_to_default_afas_runs():
+    """Its GAP, SS and AFA runs are default_afa's (same ids: measured there); the new arm is
+    that AFA with the keypoint adapters' conditioning width, nothing else changed."""
+    afa15 = {r.id: r.config for r in load_grid("default_afa").runs}
+    narrow = load_grid("default_afa_narrow")
+    assert narrow.name == "default"
+    new = [r.config for r in narrow.runs if r.id not in afa15]
+    assert set(afa15) < {r.id for r in narrow.runs}
+    assert sorted(c["seed"] for c in new) == list(range(5))
+    wide = {c["seed"]: c for c in afa15.values() if c["method"] == "afa"}
+    keypoints = next(c for c in afa15.values() if c["method"] == "gap")["adapter"]["num_keypoints"]
+    for c in new:
+        assert c["adapter"]["out_dim"] == 2 * keypoints
+        assert {**c, "adapter": wide[c["seed"]]["adapter"]} == wide[c["seed"]]
 
 
 def test_stack_cube_ee_100_is_the_ee_curve_plus_100_demo_runs():
