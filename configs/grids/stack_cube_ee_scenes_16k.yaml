@@ -4,7 +4,7 @@ description: >
   whole 16,000-step schedule instead of its first 8,000, with EMA snapshots at 4k, 8k and
   12k evaluated on the grid's 20 held-out episodes. The question: over 3 seeds x 60
   episodes at 8k (ImageNet EfficientNet-Lite0, pretrained, frozen) GAP stacked 29/180 =
-  0.16 [0.12, 0.22] against SS's 5/180 = 0.03 [0.01, 0.06], and GAP's first-20 count rose from
+  0.16 [0.11, 0.22] against SS's 5/180 = 0.03 [0.01, 0.06], and GAP's first-20 count rose from
   4/60 at 4k to 11/60 at 8k, so the budget was not saturated; does the second half of the
   schedule raise GAP, SS, or both? The 8k snapshot is the same point of the same schedule
   as the 8k runs' final policies (a check of the snapshots). About 80 min per run with

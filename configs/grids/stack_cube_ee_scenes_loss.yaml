@@ -5,7 +5,7 @@ description: >
   fine-tuned, pre-trained once without the diversity term (center, spread) and once without
   the spread term (center, div), next to the full loss. With all three terms, over seeds
   0-2 x 60 held-out episodes (ImageNet EfficientNet-Lite0, pretrained, frozen; 8k steps)
-  GAP stacked 29/180 = 0.16 [0.12, 0.22] and SS 5/180 = 0.03 [0.01, 0.06]. The paper
+  GAP stacked 29/180 = 0.16 [0.11, 0.22] and SS 5/180 = 0.03 [0.01, 0.06]. The paper
   (Square, 30 demos) loses success without either term: without div the keypoints collapse
   onto the mask centroids, without spread they cluster. The full-loss runs are
   stack_cube_ee_scenes' own (copy their run records from docs/results/stack_cube/scenes/runs/
