@@ -9,7 +9,9 @@ the held-out scenes, in cm, next to the error of always guessing the training me
 
 Views are compared with ``--view NAME:TASK:IMAGE_SIZE:INPUT_SIZE`` (repeatable); a task
 with ``camera_fov`` (``stack_cube_ee_zoom``) shows what zooming the camera in buys, a
-larger image size what resolution buys. Example (docs/results/stack_cube/)::
+larger image size what resolution buys. ``--fresh afa:32`` probes the attentive pooler
+(AFA, 32 wide) from scratch instead of the keypoint adapter; repeat ``--fresh`` to probe
+several (``--fresh ss --fresh afa``). Example (docs/results/stack_cube/)::
 
     python bench/placement_probe.py --camera agentview --camera wrist \\
         --view stock84:stack_cube_ee:84:168 --view zoom84:stack_cube_ee_zoom:84:168 \\
@@ -100,19 +102,35 @@ def frozen_encoder(input_size: int, weights: str | None, cameras: list[str]):
 
 
 class PlacementHead(nn.Module):
-    """The ``ss`` arm's adapter (fresh) and an MLP from its keypoints to entity x/y."""
+    """A pooler over the frozen features and an MLP from its output to entity x/y."""
 
-    def __init__(self, channels: int, num_entities: int, adapter: nn.Module | None = None,
-                 num_keypoints: int = 16, hidden: int = 256):
+    def __init__(self, pooler: nn.Module, num_entities: int):
         super().__init__()
-        from gap_rl.models.adapters.keypoint_adapter import KeypointAdapter
-
-        self.adapter = adapter or KeypointAdapter(channels, num_keypoints=num_keypoints, hidden_channels=hidden)
-        k = self.adapter.num_keypoints
-        self.head = nn.Sequential(nn.Linear(2 * k, 256), nn.ReLU(), nn.Linear(256, 2 * num_entities))
+        self.adapter = pooler
+        self.head = nn.Sequential(nn.Linear(pooler.flat_dim, 256), nn.ReLU(), nn.Linear(256, 2 * num_entities))
 
     def forward(self, feats: torch.Tensor) -> torch.Tensor:
         return self.head(self.adapter(feats).flatten(1))
+
+
+def pooler_arg(text: str) -> str:
+    """``--fresh``'s value, checked: ``ss``, ``afa`` or ``afa:OUT_DIM``."""
+    name, _, width = text.partition(":")
+    if name not in ("ss", "afa") or (width and (name != "afa" or not width.isdigit() or int(width) < 1)):
+        raise argparse.ArgumentTypeError(f"pooler {text!r}: expected 'ss', 'afa' or 'afa:OUT_DIM'")
+    return text
+
+
+def fresh_pooler(spec: str, channels: int, hidden: int) -> nn.Module:
+    """A from-scratch pooler as a run builds it: ``ss`` (the keypoint adapter, 16 keypoints,
+    ``hidden`` channels) or ``afa[:OUT_DIM]`` (the attentive pooler, 768 wide by default)."""
+    from gap_rl.methods import POOLER_CHOICES, pooler_kwargs
+    from gap_rl.models.adapters.io import build_adapter
+
+    name, _, width = pooler_arg(spec).partition(":")
+    kind = POOLER_CHOICES[name]
+    cfg = {"num_keypoints": 16, "hidden_channels": hidden, "out_dim": int(width) if width else None}
+    return build_adapter(kind, **pooler_kwargs(kind, channels, cfg))
 
 
 def load_init(path: Path, camera: str, input_size: int) -> nn.Module:
@@ -129,16 +147,18 @@ def load_init(path: Path, camera: str, input_size: int) -> nn.Module:
 
 
 def fit_probe(train_x, train_y, test_x, test_y, *, steps: int, seed: int, batch: int = 64,
-              init: nn.Module | None = None, hidden: int = 64, freeze_init: bool = False) -> dict:
+              init: nn.Module | None = None, hidden: int = 64, freeze_init: bool = False,
+              pooler: str = "ss") -> dict:
     """Held-out mean absolute error per entity and axis, in cm (targets standardised).
     ``init``: the adapter to start from (a copy is trained, or with ``freeze_init`` kept
-    fixed while only the head learns), else a fresh one."""
+    fixed while only the head learns), else a fresh ``pooler`` (:func:`fresh_pooler`)."""
     if freeze_init and init is None:
         raise ValueError("freeze_init needs an init adapter")
     torch.manual_seed(seed)
     flat_train = train_y.reshape(len(train_y), -1)
     mean, std = flat_train.mean(0), flat_train.std(0).clamp_min(1e-6)
-    model = PlacementHead(train_x.shape[1], train_y.shape[1], adapter=copy.deepcopy(init), hidden=hidden)
+    start = copy.deepcopy(init) if init is not None else fresh_pooler(pooler, train_x.shape[1], hidden)
+    model = PlacementHead(start, train_y.shape[1])
     if freeze_init:
         model.adapter.requires_grad_(False)
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-3, weight_decay=1e-4)
@@ -177,21 +197,26 @@ def main(argv=None) -> int:
     ap.add_argument("--probe-seeds", type=int, default=2, help="probe trainings per view and camera")
     ap.add_argument("--weights", default="pretrained", help="'pretrained', a checkpoint path, or 'random'")
     ap.add_argument("--init", action="append", default=[], metavar="NAME=ADAPTER_DIR",
-                    help="also probe starting from this saved adapter (repeatable); a fresh one is always probed")
+                    help="also probe starting from this saved adapter (repeatable); the --fresh ones are always probed")
+    ap.add_argument("--fresh", action="append", type=pooler_arg, default=None, metavar="POOLER",
+                    help="from-scratch poolers to probe: 'ss' (the keypoint adapter, default), 'afa' or "
+                         "'afa:OUT_DIM' (the attentive pooler; repeatable)")
     ap.add_argument("--frozen-too", action="store_true",
                     help="also probe each --init adapter kept frozen (only the head learns)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
     cameras = args.camera or ["agentview"]
     weights = None if args.weights == "random" else args.weights
-    inits = {"scratch": (None, False)}
+    arms = []  # (name, fresh pooler or None, saved adapter folder or None, frozen)
+    for spec in args.fresh or ["ss"]:
+        arms.append(("scratch" if spec == "ss" else f"{spec}_scratch", spec, None, False))
     for item in args.init:
         name, sep, path = item.partition("=")
         if not sep or not name or not Path(path).is_dir():
             raise SystemExit(f"--init {item!r}: expected NAME=ADAPTER_DIR with an existing folder")
-        inits[name] = (Path(path), False)
+        arms.append((name, None, Path(path), False))
         if args.frozen_too:
-            inits[f"{name}_frozen"] = (Path(path), True)
+            arms.append((f"{name}_frozen", None, Path(path), True))
     train_seeds = list(range(args.train))
     test_seeds = list(range(100000, 100000 + args.test))
 
@@ -209,16 +234,17 @@ def main(argv=None) -> int:
         for cam in cameras:
             train_x = encoder.encode(cam, torch.from_numpy(train_img[cam]))
             test_x = encoder.encode(cam, torch.from_numpy(test_img[cam]))
-            for init_name, (init_path, frozen) in inits.items():
+            for init_name, fresh, init_path, frozen in arms:
                 init = None if init_path is None else load_init(init_path, cam, view.input_size)
                 runs = [fit_probe(train_x, torch.from_numpy(train_pos), test_x, torch.from_numpy(test_pos),
-                                  steps=args.steps, seed=s, init=init, hidden=args.hidden, freeze_init=frozen)
+                                  steps=args.steps, seed=s, init=init, hidden=args.hidden, freeze_init=frozen,
+                                  pooler=fresh or "ss")
                         for s in range(args.probe_seeds)]
                 test = np.mean([r["test_cm"] for r in runs], axis=0)
                 row = {"view": view.name, "task": view.task, "camera_fov": dict(TASKS[view.task].camera_fov),
                        "image_size": view.image_size, "input_size": view.input_size, "camera": cam,
                        "init": init_name, "init_path": None if init_path is None else str(init_path), "init_frozen": frozen,
-                       "feature_shape": list(train_x.shape[1:]), "runs": runs,
+                       "pooler": fresh, "feature_shape": list(train_x.shape[1:]), "runs": runs,
                        "test_cm_mean": test.tolist(), "test_cm_overall": float(test.mean()),
                        "seconds": round(time.time() - start, 1)}
                 results.append(row)

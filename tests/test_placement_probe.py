@@ -67,3 +67,16 @@ def test_probe_starts_from_a_saved_adapter_without_changing_it(probe, tmp_path):
         probe.load_init(tmp_path / "adapter", "wrist", 168)
     with pytest.raises(ValueError, match="168 px backbone input, the view uses 256"):
         probe.load_init(tmp_path / "adapter", "agentview", 256)
+
+
+def test_probe_builds_the_fresh_pooler_it_is_asked_for(probe):
+    x, y = _blob_features(64, seed=0)
+    kp, afa32, afa = (probe.fresh_pooler(spec, 8, 16) for spec in ("ss", "afa:32", "afa"))
+    assert (kp.flat_dim, afa32.flat_dim, afa.flat_dim) == (32, 32, 768)
+    assert type(afa32).__name__ == "AttentivePooler" and type(kp).__name__ == "KeypointAdapter"
+    a = probe.fit_probe(x, y, x, y, steps=30, seed=0, pooler="afa:32")
+    assert a != probe.fit_probe(x, y, x, y, steps=30, seed=0)  # not the keypoint adapter's fit
+    assert a == probe.fit_probe(x, y, x, y, steps=30, seed=0, pooler="afa:32")  # seeded
+    for bad in ("afa:x", "ss:32", "mlp", "afa:0"):
+        with pytest.raises(Exception, match="expected 'ss', 'afa' or 'afa:OUT_DIM'"):
+            probe.pooler_arg(bad)
