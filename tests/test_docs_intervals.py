@@ -30,6 +30,7 @@ def _as_written(value: float, written: str) -> str:
 
 def quoted_rate_errors(text: str, where: str) -> tuple[int, list[str]]:
     """How many ``s/n = rate [low, high]`` a text quotes, and those whose numbers are not the count's."""
+    text = re.sub(r"(?m)^[ \t]*>[ \t]?", "", text)  # a blockquote's markers, so that a wrapped quote reads on
     matches = list(QUOTED_RATE.finditer(text))
     errors = []
     for m in matches:
@@ -55,6 +56,8 @@ def test_the_checker_catches_a_rounded_twice_interval_and_a_wrong_count():
     assert quoted_rate_errors("7/5 = 1.00 [0.5, 1.0]", "x")[1][0].endswith("is not a success count")
     wrapped = quoted_rate_errors("GAP stacked 29/180 = 0.16\n  [0.12, 0.22] and", "g.yaml")
     assert wrapped[0] == 1 and wrapped[1][0].startswith("g.yaml:1: '29/180 = 0.16 [0.12, 0.22]'")
+    quoted = quoted_rate_errors("> a\n> against 29/180 = 0.16 [0.12,\n> 0.22], paired", "r.md")
+    assert quoted[0] == 1 and quoted[1][0].startswith("r.md:2:")
 
 
 def test_every_rate_the_docs_quote_matches_its_count():
