@@ -115,8 +115,10 @@ class PlacementHead(nn.Module):
 
 def pooler_arg(text: str) -> str:
     """``--fresh``'s value, checked: ``ss``, ``afa`` or ``afa:OUT_DIM``."""
+    from gap_rl.methods import POOLER_CHOICES
+
     name, _, width = text.partition(":")
-    if name not in ("ss", "afa") or (width and (name != "afa" or not width.isdigit() or int(width) < 1)):
+    if name not in POOLER_CHOICES or (width and (name != "afa" or not width.isdigit() or int(width) < 1)):
         raise argparse.ArgumentTypeError(f"pooler {text!r}: expected 'ss', 'afa' or 'afa:OUT_DIM'")
     return text
 
