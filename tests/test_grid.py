@@ -495,7 +495,7 @@ def test_ray_launcher_local_instance(tmp_path):
 # ---------------------------------------------------------------- the shipped grids
 
 
-SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "default_afa_narrow": 20, "curve": 2, "square_curve": 2, "smoke": 2,
+SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "default_afa_narrow": 20, "curve": 2, "square_curve": 2, "square_5seeds": 10, "smoke": 2,
            "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "stack_cube_ee_scenes_place_sphere": 6, "stack_cube_ee_scenes_50demos": 20, "stack_cube_ee_scenes_loss": 15, "stack_cube_ee_scenes_dmin": 6, "stack_cube_ee_scenes_afa": 15, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
@@ -569,6 +569,17 @@ def test_square_curve_is_the_can_curve_on_square():
     for r in square.runs:
         assert r.config["task"] == "square"
         assert {**r.config, "task": "can"} == can[r.config["method"]]
+
+
+def test_square_5seeds_reuses_the_square_curve_runs_and_adds_seeds():
+    curve, more = load_grid("square_curve"), load_grid("square_5seeds")
+    assert more.name == curve.name  # one results folder: seed 0 is reused
+    assert {r.id for r in curve.runs} < {r.id for r in more.runs}
+    by_method = {r.config["method"]: r.config for r in curve.runs}
+    assert sorted((r.config["method"], r.config["seed"]) for r in more.runs) == sorted(
+        (m, s) for m in by_method for s in range(5))
+    for r in more.runs:  # only the training seed moves
+        assert {**r.config, "seed": 0} == by_method[r.config["method"]]
 
 
 def test_stack_cube_ee_100_is_the_ee_curve_plus_100_demo_runs():
