@@ -3,10 +3,10 @@ description: >
   The curve grid on robosuite Square (NutAssemblySquare, the paper's Table III and IV
   task), for GAP and ss: one 8,000-step run per method (seed 0) on the first half of the
   16,000-step schedule, EMA snapshots at 2k, 4k and 6k steps evaluated on the same 20
-  held-out episodes as the final policy; 30 scripted demos (the scripted expert places the nut 20/20,
-  docs/envs.md), GAP's adapter the default grid's, pre-trained on Lift. The question:
-  which budget a Square comparison needs on a 2-core CPU, before any seeds are spent on
-  it. Everything else is the default grid's (Lite0 pretrained and frozen, 84 px frames).
+  held-out episodes as the final policy; 30 scripted demos (the scripted expert places
+  the nut 20/20, docs/envs.md), GAP's adapter the default grid's, pre-trained on Lift.
+  The question: which budget a Square comparison needs on a 2-core CPU, before any seeds
+  are spent on it. Everything else is the default grid's (Lite0 pretrained and frozen, 84 px frames).
 extends: [curve]
 axes:
   task: [square]
