@@ -6,7 +6,7 @@ description: >
   for both arms at 2k, GAP 1, 3, 2 and SS 0, 2, 3 of 20 at 4k, 6k and 8k
   (docs/results/square/), so a Square comparison needs at least 6k steps here and, at
   rates near 0.1, several seeds; then bench/more_episodes.py --total 60 on the final
-  policies. The seed axis comes first so that the pairs run seed by seed: about 50
+  policies. The seed axis comes first so that the pairs run seed by seed: about 40
   minutes a pair with two workers on a 2-core CPU machine.
 extends: [square_curve]
 axes:
