@@ -6,7 +6,8 @@ description: >
   held-out episodes as the final policy; 30 scripted demos (the scripted expert places
   the nut 20/20, docs/envs.md), GAP's adapter the default grid's, pre-trained on Lift.
   The question: which budget a Square comparison needs on a 2-core CPU, before any seeds
-  are spent on it. Everything else is the default grid's (Lite0 pretrained and frozen, 84 px frames).
+  are spent on it. Everything else is the default grid's (Lite0 pretrained and frozen,
+  84 px frames).
 extends: [curve]
 axes:
   task: [square]
