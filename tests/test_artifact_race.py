@@ -147,6 +147,15 @@ def test_a_runs_demo_record_names_the_demos_it_trains_on_and_their_content(tmp_p
     assert training_demos_record(path, 3)["content_sha256"] != first_two["content_sha256"]
     with h5py.File(path, "a") as f:
         f["data/demo_1/actions"][0] = 0.0  # one demonstrator step differs
-    assert training_demos_record(path, 2)["content_sha256"] != first_two["content_sha256"]
+    acted = training_demos_record(path, 2)
+    assert acted["content_sha256"] != first_two["content_sha256"]
+    assert acted["actions_sha256"] != first_two["actions_sha256"]
+    assert acted["images_sha256"] == first_two["images_sha256"]
+    with h5py.File(copy, "a") as f:
+        f["data/demo_0/obs/agentview_image"][-1] = 255 - f["data/demo_0/obs/agentview_image"][-1]  # re-rendered
+    rendered = training_demos_record(copy, 2)
+    assert rendered["content_sha256"] != first_two["content_sha256"]
+    assert rendered["actions_sha256"] == first_two["actions_sha256"]
+    assert rendered["images_sha256"] != first_two["images_sha256"]
     with pytest.raises(ValueError, match=r"a\.hdf5: holds 3 demos, the run trains on 5"):
         training_demos_record(path, 5)

@@ -1,6 +1,10 @@
 """Demo collection loop with a fake env/expert: success filter, resume, repeatability."""
 
 import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 from types import MappingProxyType
 
 import h5py
@@ -127,6 +131,24 @@ def test_collect_keeps_only_successes_and_records_seeds(tmp_path):
         assert env_args["env_kwargs"]["image_size"] == S
         assert int(f["data"].attrs["collect_seed"]) == 10
     assert "4/4 demos" in report.summary() and "6 tries" in report.summary()
+
+
+@pytest.mark.parametrize("progress, tqdm_disable, bar_shown", [(True, None, True), (True, "1", False),
+                                                                (False, None, False)])
+def test_the_collection_bar_obeys_progress_and_tqdm_disable(tmp_path, progress, tqdm_disable, bar_shown):
+    """The grid's ``--no-progress`` reaches a worker's demo collection only through ``TQDM_DISABLE``,
+    which tqdm reads at import: hence a fresh interpreter."""
+    env = {k: v for k, v in os.environ.items() if k != "TQDM_DISABLE"}
+    if tqdm_disable is not None:
+        env["TQDM_DISABLE"] = tqdm_disable
+    script = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+              "from test_collect import Recorder, S\n"
+              "from gap_rl.collect import collect\n"
+              f"collect('can', 2, {str(tmp_path / 'd.hdf5')!r}, seed=0, image_size=S, masks=False,\n"
+              f"        **{{**Recorder().kwargs(), 'progress': {progress}}})\n")
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert ("collect can" in out.stderr) == bar_shown, out.stderr
 
 
 def test_seed_repeatability(tmp_path):

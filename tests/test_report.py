@@ -283,3 +283,29 @@ def test_difference_is_paired_only_when_seeds_and_episodes_match(tmp_path, same_
     make_report(tmp_path)
     md = (tmp_path / "report" / "report.md").read_text()
     assert ("| GAP (VC-1) − VC-1 + SS |" in md) and (("| yes |" in md) is same_episodes)
+
+
+def test_report_lists_runs_whose_training_demos_differ(tmp_path):
+    root = tmp_path / "grid"
+
+    def with_demos(cfg, digest, actions=None, images=None):
+        rid = write_result(root, cfg, 0.5)
+        path = root / rid / "result.json"
+        result = json.loads(path.read_text())
+        result["metrics"]["demos"] = {"file": "square-demos-x.hdf5", "num_demos": 30, "content_sha256": digest,
+                                      **({"actions_sha256": actions, "images_sha256": images} if actions else {})}
+        atomic_write_json(path, result)
+
+    for seed in (0, 1):
+        for m in ("gap", "ss"):
+            with_demos(make_cfg("square", m, "vc1", 30, seed), "a" * 64)
+    make_report(root, plots=False)
+    report = (root / "report" / "report.md").read_text()
+    assert "trained on the same demos (one content digest each; 4 run(s)" in report
+    assert "differ between runs" not in report
+    with_demos(make_cfg("square", "gap", "vc1", 30, 2), "b" * 64, actions="c" * 64, images="d" * 64)
+    make_report(root, plots=False)
+    report = (root / "report" / "report.md").read_text()
+    assert "## Training demos that differ between runs" in report
+    assert "| square-demos-x.hdf5 | 30 | aaaaaaaaaaaa | not recorded | not recorded | 0, 1 |" in report
+    assert "| square-demos-x.hdf5 | 30 | bbbbbbbbbbbb | cccccccccccc | dddddddddddd | 2 |" in report

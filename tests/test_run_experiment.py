@@ -59,3 +59,23 @@ def test_a_gap_adapter_records_the_scene_file_it_was_pre_trained_on(tmp_path):
     assert record["data"]["task"] == "stack_cube_ee" and record["data"]["episodes"] == "resets"
     assert not {"task", "frames", "num_demos"} & set(record["config"]["proxy"])
     assert record["config"]["proxy"]["steps"] == 2
+
+
+def test_a_gap_run_records_the_adapter_it_started_from(tmp_path):
+    """A GAP run's result names the adapter it started from: its artefact, the digest of its
+    weights file (comparable across hosts that pre-trained it again) and its pre-training demos."""
+    from gap_rl.models.adapters.io import WEIGHTS_FILE
+    from gap_rl.models.backbones.weights import sha256
+
+    cfg = {**CONFIG, "method": "gap", "proxy": {"task": "lift", "num_demos": 3, "steps": 2, "batch_size": 4}}
+    target, proxy_demos, adapter = experiment.shared_artifacts(experiment.with_defaults(cfg))
+    for path in {experiment.artifact_path(a, tmp_path / "shared") for a in (target, proxy_demos)}:
+        path.parent.mkdir(parents=True, exist_ok=True)  # Lift is target and proxy here: maybe one file
+        write_demos(path, n=3)
+
+    metrics = experiment.run_experiment(cfg, tmp_path / "run", tmp_path / "shared")
+
+    adapter_dir = experiment.artifact_path(adapter, tmp_path / "shared") / "adapter"
+    assert metrics["init"] == {
+        "kind": "gap_adapter", "key": adapter.key, "weights_sha256": sha256(adapter_dir / WEIGHTS_FILE),
+        "pretraining_data": training_demos_record(experiment.artifact_path(proxy_demos, tmp_path / "shared"), 3)}

@@ -282,7 +282,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
 
     from gap_rl.loops.pretrain import keypoint_quality
     from gap_rl.loops.train_policy import train_policy
-    from gap_rl.models.adapters.io import load_adapters
+    from gap_rl.models.adapters.io import adapter_record, load_adapters
     from gap_rl.models.backbones.factory import backbone_meta
     from gap_rl.loops.train_policy import snapshot_path
     from gap_rl.policy.io import load_policy, load_policy_weights, policy_meta, save_policy
@@ -309,9 +309,11 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     demos = training_demos_record(target, cfg["num_demos"])  # what was just read, for the result
     reference = backbones[CAMERAS[0]] if e2e else frozen
     provenance = reference.provenance
-    pretrained = None
+    pretrained, init = None, None
     if method.init_from:
-        pretrained, _ = load_adapters(artifact_path(artifacts[-1], shared_dir) / "adapter")
+        adapter_dir = artifact_path(artifacts[-1], shared_dir) / "adapter"
+        pretrained, adapter_meta = load_adapters(adapter_dir)
+        init = {"kind": artifacts[-1].kind, "key": artifacts[-1].key, **adapter_record(adapter_dir, adapter_meta)}
 
     torch.manual_seed(cfg["seed"])
     policy = build_policy(
@@ -359,6 +361,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
         "episodes": evaluation["episodes"], "evaluation": evaluation,
         "param_counts": trainable_parameters(policy), "provenance": provenance,
         "demos": demos,
+        **({"init": init} if init else {}),
         "training": {k: v for k, v in summary["fit"].items()}, "timings": timings,
         "device": device_record(device, cfg["backbone_autocast"]),
         **({"curve": curve} if snapshot_at else {}),

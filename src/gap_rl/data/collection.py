@@ -146,7 +146,8 @@ def collect(
         task_spec: object with ``sim_id``, ``simulator``, ``cameras``, ``entities``,
             ``max_episode_steps``; default ``gap_rl.envs.TASKS[task]`` (when the envs
             package is importable or the factories are not injected).
-        progress: show a tqdm bar (demos, tries, success rate, ETA).
+        progress: show a tqdm bar (demos, tries, success rate, ETA); ``TQDM_DISABLE`` (what the
+            grid's ``--no-progress`` sets) hides it too.
         frames: ``"demos"`` (the expert's successful episodes) or ``"resets"``: ``num_demos``
             scenes, each the reset frame at one seed with no expert
             (:mod:`gap_rl.envs.experts.scenes`); their actions only hold the robot still, so
@@ -211,7 +212,7 @@ def collect(
         env = make()
         bar = tqdm(
             total=num_demos, initial=have, unit="scene" if frames == "resets" else "demo", desc=f"collect {task}",
-            disable=not progress, dynamic_ncols=True,
+            dynamic_ncols=True, **({} if progress else {"disable": True}),
         )
         try:
             expert = expert_factory(task, env)

@@ -62,10 +62,24 @@ def dataset_fingerprint(path: str | Path, demo_names: Sequence[str]) -> dict:
     the digest is read once per file state (a run asks for it for its feature cache and
     again for its result); any write to the file, which changes its stat, reads it anew.
     """
+    fingerprint = _cached_read(path, demo_names)
+    return {"demos": list(fingerprint["demos"]), "lengths": list(fingerprint["lengths"]),
+            "content_sha256": fingerprint["content_sha256"]}
+
+
+def content_parts(path: str | Path, demo_names: Sequence[str]) -> dict:
+    """The two halves of :func:`dataset_fingerprint`'s digest, kept apart so that demos which
+    differ between hosts say why: ``actions_sha256`` (the demonstrator's actions, i.e. the
+    physics it acted in) and ``images_sha256`` (the first and last frame of each camera, i.e.
+    the renderer). Not part of the feature cache key, which the combined digest already fixes."""
+    fingerprint = _cached_read(path, demo_names)
+    return {"actions_sha256": fingerprint["actions_sha256"], "images_sha256": fingerprint["images_sha256"]}
+
+
+def _cached_read(path: str | Path, demo_names: Sequence[str]) -> dict:
     stat = os.stat(path)
     file_state = (stat.st_ino, stat.st_size, stat.st_mtime_ns, stat.st_ctime_ns)
-    fingerprint = _read_fingerprint(str(Path(path).resolve()), file_state, tuple(demo_names))
-    return {**fingerprint, "demos": list(fingerprint["demos"]), "lengths": list(fingerprint["lengths"])}
+    return _read_fingerprint(str(Path(path).resolve()), file_state, tuple(demo_names))
 
 
 @functools.lru_cache(maxsize=8)
@@ -73,19 +87,22 @@ def _read_fingerprint(path: str, file_state: tuple, demo_names: tuple[str, ...])
     """``file_state`` is only part of the cache key: a changed file is a new entry."""
     import h5py
 
-    digest = hashlib.sha256()
+    digest, actions_digest, images_digest = hashlib.sha256(), hashlib.sha256(), hashlib.sha256()
     lengths = []
     with h5py.File(path, "r") as f:
         for name in demo_names:
             demo = f["data"][name]
             actions = demo["actions"][()]
             lengths.append(int(actions.shape[0]))
-            digest.update(name.encode() + actions.tobytes())
+            for d in (digest, actions_digest):
+                d.update(name.encode() + actions.tobytes())
             for key in sorted(demo["obs"]):
                 if key.endswith("_image"):
                     images = demo["obs"][key]
-                    digest.update(key.encode() + images[0].tobytes() + images[-1].tobytes())
-    return {"demos": list(demo_names), "lengths": lengths, "content_sha256": digest.hexdigest()}
+                    for d in (digest, images_digest):
+                        d.update(key.encode() + images[0].tobytes() + images[-1].tobytes())
+    return {"demos": tuple(demo_names), "lengths": tuple(lengths), "content_sha256": digest.hexdigest(),
+            "actions_sha256": actions_digest.hexdigest(), "images_sha256": images_digest.hexdigest()}
 
 
 def _encode_all(backbone: Backbone, pixels: torch.Tensor, chunk: int, label: str) -> torch.Tensor:

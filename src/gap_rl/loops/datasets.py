@@ -38,9 +38,11 @@ def training_demos_record(demos_path: str | Path, num_demos: int) -> dict:
     """Which demos a run trains on, for its result: the file, how many, their frames and the
     content digest of :func:`~gap_rl.data.feature_cache.dataset_fingerprint` (actions, first and
     last image per camera). Two runs with the same digest saw the same demos, wherever and on
-    whichever host their files were collected; a different digest says their data differed."""
+    whichever host their files were collected; a different digest says their data differed, and
+    its two parts (:func:`~gap_rl.data.feature_cache.content_parts`) whether in the actions, the
+    frames or both."""
     from gap_rl.data import list_demos
-    from gap_rl.data.feature_cache import dataset_fingerprint
+    from gap_rl.data.feature_cache import content_parts, dataset_fingerprint
 
     names = list_demos(demos_path)
     if len(names) < num_demos:
@@ -48,7 +50,7 @@ def training_demos_record(demos_path: str | Path, num_demos: int) -> dict:
     fingerprint = dataset_fingerprint(demos_path, names[:num_demos])
     return {"file": Path(demos_path).name, **file_origin(demos_path), "num_demos": num_demos, "first": names[0],
             "last": names[num_demos - 1], "frames": sum(fingerprint["lengths"]),
-            "content_sha256": fingerprint["content_sha256"]}
+            "content_sha256": fingerprint["content_sha256"], **content_parts(demos_path, names[:num_demos])}
 
 
 def file_origin(demos_path: str | Path) -> dict:

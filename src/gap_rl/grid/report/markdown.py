@@ -63,6 +63,48 @@ def _fmt_count(vals) -> str:
     return f(vals[0]) if len(vals) == 1 else f"{f(vals[0])}–{f(vals[-1])}"
 
 
+def _demo_digests(results) -> tuple[int, list]:
+    """Runs that recorded their training demos, and per demo file and count with more than one
+    content digest among its runs: ``(file, num_demos, [(digest, parts, seeds)])``. Files are
+    collected per host, so a grid resumed elsewhere can train on demos that differ in their bits."""
+    per: dict[tuple, dict[str, dict]] = defaultdict(dict)
+    recorded = 0
+    for r in results:
+        demos = (r.get("metrics") or {}).get("demos") or {}
+        if not demos.get("content_sha256"):
+            continue
+        recorded += 1
+        entry = per[(demos["file"], demos.get("num_demos"))].setdefault(
+            demos["content_sha256"], {"parts": {}, "seeds": set()})
+        entry["seeds"].add(r["config"].get("seed"))
+        for part in ("actions_sha256", "images_sha256"):
+            if demos.get(part):
+                entry["parts"][part] = demos[part]
+    differing = [(file, n, [(d, e["parts"], sorted(e["seeds"], key=str)) for d, e in sorted(digests.items())])
+                 for (file, n), digests in sorted(per.items(), key=lambda kv: str(kv[0])) if len(digests) > 1]
+    return recorded, differing
+
+
+def _md_demo_digests(results) -> list[str]:
+    recorded, differing = _demo_digests(results)
+    if not recorded:
+        return []
+    if not differing:
+        return ["Training demos: every run of a demo file and count trained on the same demos "
+                f"(one content digest each; {recorded} run(s) recorded it).", ""]
+    out = ["## Training demos that differ between runs", "",
+           "Runs of the same demo file and count whose demos differ in content (the file was collected "
+           "again, e.g. on another host). Where both runs recorded the digest's parts, they say whether "
+           "the actions (physics), the frames (renderer) or both differ.", "",
+           "| Demo file | demos | content digest | actions | frames | seeds |", "|---|---|---|---|---|---|"]
+    for file, n, digests in differing:
+        for digest, parts, seeds in digests:
+            actions, frames = (parts.get(k, "")[:12] or "not recorded" for k in ("actions_sha256", "images_sha256"))
+            out.append(f"| {file} | {n} | {digest[:12]} | {actions} | {frames} | {', '.join(map(str, seeds))} |")
+    out.append("")
+    return out
+
+
 def _kp_metrics(results):
     """(columns, rows) with rows (task, label, N, {metric: Cell})."""
     paths = row_paths(results)
@@ -105,6 +147,7 @@ def render_markdown(res: Results, blocks, banner: bool, title: str) -> str:
     out += _md_blocks(blocks, banner, n_seeds)
     out += _md_intervals(blocks, banner)
     out += _md_curve(res.results, banner)
+    out += _md_demo_digests(res.results)
 
     params = _param_rows(res.results)
     if params:

@@ -86,3 +86,14 @@ def load_adapters(folder: str | Path) -> tuple[dict[str, torch.nn.Module], dict]
             ) from err
         adapters[cam] = module
     return adapters, meta
+
+
+def adapter_record(folder: str | Path, meta: dict) -> dict:
+    """What identifies the adapters saved in ``folder`` (``meta`` as :func:`load_adapters` returned
+    it), for the result of a run they initialise: the digest of their weights file (two runs with
+    equal digests started from the same weights, wherever the adapter was pre-trained) and the
+    demos its pre-training saw, as it recorded them."""
+    from gap_rl.models.backbones.weights import sha256
+
+    return {"weights_sha256": sha256(Path(folder) / WEIGHTS_FILE),
+            "pretraining_data": (meta.get("pretraining") or {}).get("data")}
