@@ -804,3 +804,18 @@ def test_dry_run_without_api_lists_runs(tmp_path):
         pytest.skip("real experiment API importable; the runs-only fallback is not used")
     out = cli("--grid", "paper", "--dry-run", "--results-root", str(tmp_path))
     assert out.returncode == 0 and "288 run(s)" in out.stdout and "without validation" in out.stderr
+
+
+def test_square_scenes_is_square_5seeds_with_gap_anchored_on_square_reset_scenes():
+    reference = {r.id: r.config for r in load_grid("square_5seeds").runs}
+    grid = load_grid("square_scenes")
+    assert grid.name == "square_curve"  # one results folder: the SS runs are square_5seeds'
+    ss = {r.id: r.config for r in grid.runs if r.config["method"] == "ss"}
+    assert ss == {i: c for i, c in reference.items() if c["method"] == "ss"}
+    new = [r.config for r in grid.runs if r.id not in reference]
+    assert [c["seed"] for c in new] == [4, 3, 0, 1, 2]  # the seeds whose SS demos this machine rebuilds first
+    for cfg in new:
+        lift = next(c for c in reference.values() if (c["method"], c["seed"]) == ("gap", cfg["seed"]))
+        assert cfg["proxy"] == {**lift["proxy"], "task": "square", "entities": ["square_nut"],
+                                "frames": "resets", "num_demos": 2000}
+        assert {**cfg, "proxy": lift["proxy"]} == lift
