@@ -1,11 +1,13 @@
 """How precisely can the keypoint adapter read where the objects are, from one camera?
 
 A policy that must pick up and place an object needs its placement from the image. This
-bench asks that question without a policy: it resets a ManiSkill task at ``--train``
-seeds and at ``--test`` other seeds, encodes one camera's first frame with the frozen
-backbone, and trains the spatial adapter (from scratch, as the ``ss`` arm does) with a
-small MLP head to regress each entity's world x/y. It prints the mean absolute error on
+bench asks that question without a policy: it resets a task (ManiSkill or robosuite) at
+``--train`` seeds and at ``--test`` other seeds, encodes one camera's first frame with the
+frozen backbone, and trains the spatial adapter (from scratch, as the ``ss`` arm does) with
+a small MLP head to regress each entity's world x/y. It prints the mean absolute error on
 the held-out scenes, in cm, next to the error of always guessing the training mean.
+``--yaw N`` also regresses each object's yaw, known up to a 1/N turn (1 for Square's nut,
+whose handle fixes its orientation; 4 for a cube), and prints its error in degrees.
 
 Views are compared with ``--view NAME:TASK:IMAGE_SIZE:INPUT_SIZE`` (repeatable); a task
 with ``camera_fov`` (``stack_cube_ee_zoom``) shows what zooming the camera in buys, a
@@ -50,30 +52,34 @@ class View:
             raise argparse.ArgumentTypeError(f"--view {text!r}: IMAGE_SIZE and INPUT_SIZE must be ints") from None
 
 
-def entity_positions(env) -> np.ndarray:
-    """World x/y of each non-robot entity of the task, ``[E, 2]`` (ManiSkill actors)."""
-    backend = env.backend
-    actors = backend.env.scene.actors
-    out = []
-    for entity in backend.spec.entities[1:]:
-        names = backend.spec.entity_sources[entity]
-        missing = [n for n in names if n not in actors]
-        if missing:
-            raise KeyError(f"{backend.spec.name}: entity {entity!r} sources {missing} are not scene actors "
-                           f"(known: {sorted(actors)})")
-        out.append(np.mean([actors[n].pose.p[0, :2].cpu().numpy() for n in names], axis=0))
-    return np.stack(out).astype(np.float32)
+def yaw_of(quat_wxyz: np.ndarray) -> float:
+    """Rotation about the world z axis of a unit quaternion (w, x, y, z), in radians."""
+    w, x, y, z = quat_wxyz
+    return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
 
 
-def scenes(task: str, image_size: int, seed_sets: list[list[int]], cameras: list[str]):
+def placement_targets(poses: dict, yaw_order: int = 0) -> np.ndarray:
+    """What the probe regresses, ``[E, 2]`` or with ``yaw_order`` N > 0 ``[E, 4]``: each
+    entity's world x/y, then the cosine and sine of N times its yaw (a yaw known up to a
+    1/N turn reads the same at all N of its equivalent angles). ``poses``:
+    ``Backend.object_poses()``."""
+    rows = []
+    for position, quat in poses.values():
+        row = [position[0], position[1]]
+        if yaw_order:
+            angle = yaw_order * yaw_of(quat)
+            row += [np.cos(angle), np.sin(angle)]
+        rows.append(row)
+    return np.asarray(rows, dtype=np.float32)
+
+
+def scenes(task: str, image_size: int, seed_sets: list[list[int]], cameras: list[str], yaw_order: int = 0):
     """For each list of seeds, the first frames ``{camera: uint8 [N, H, W, 3]}`` and the
-    positions ``[N, E, 2]`` there (one env for all of them)."""
+    targets ``[N, E, 2 or 4]`` there (:func:`placement_targets`; one env for all of them)."""
     from tqdm import tqdm
 
-    from gap_rl.envs import TASKS, make_env
+    from gap_rl.envs import make_env
 
-    if TASKS[task].simulator != "maniskill":
-        raise ValueError(f"--view task {task!r}: the probe reads ManiSkill actor poses; {TASKS[task].simulator} tasks are not supported")
     env = make_env(task, image_size=image_size)
     out = []
     try:
@@ -85,7 +91,7 @@ def scenes(task: str, image_size: int, seed_sets: list[list[int]], cameras: list
                 td = env.reset()
                 for c in cameras:
                     images[c].append(td[c, "pixels"].numpy())
-                positions.append(entity_positions(env))
+                positions.append(placement_targets(env.backend.object_poses(), yaw_order))
             out.append(({c: np.stack(v) for c, v in images.items()}, np.stack(positions)))
     finally:
         env.close()
@@ -102,12 +108,12 @@ def frozen_encoder(input_size: int, weights: str | None, cameras: list[str]):
 
 
 class PlacementHead(nn.Module):
-    """A pooler over the frozen features and an MLP from its output to entity x/y."""
+    """A pooler over the frozen features and an MLP from its output to the flat targets."""
 
-    def __init__(self, pooler: nn.Module, num_entities: int):
+    def __init__(self, pooler: nn.Module, num_targets: int):
         super().__init__()
         self.adapter = pooler
-        self.head = nn.Sequential(nn.Linear(pooler.flat_dim, 256), nn.ReLU(), nn.Linear(256, 2 * num_entities))
+        self.head = nn.Sequential(nn.Linear(pooler.flat_dim, 256), nn.ReLU(), nn.Linear(256, num_targets))
 
     def forward(self, feats: torch.Tensor) -> torch.Tensor:
         return self.head(self.adapter(feats).flatten(1))
@@ -148,19 +154,36 @@ def load_init(path: Path, camera: str, input_size: int) -> nn.Module:
     return adapters[camera]
 
 
+def placement_errors(pred: torch.Tensor, y: torch.Tensor, yaw_order: int = 0) -> dict:
+    """Mean absolute errors of predicted targets ``[N, E, 2 or 4]`` (:func:`placement_targets`):
+    ``cm`` per entity and axis, and with a yaw ``yaw_deg`` per entity (the angle of the
+    predicted cosine/sine against the true one, in degrees of yaw)."""
+    out = {"cm": ((pred[..., :2] - y[..., :2]).abs().mean(0) * 100.0).tolist()}
+    if yaw_order:
+        gap = torch.atan2(pred[..., 3], pred[..., 2]) - torch.atan2(y[..., 3], y[..., 2])
+        gap = torch.remainder(gap + torch.pi, 2 * torch.pi) - torch.pi
+        out["yaw_deg"] = (torch.rad2deg(gap.abs()) / yaw_order).mean(0).tolist()
+    return out
+
+
 def fit_probe(train_x, train_y, test_x, test_y, *, steps: int, seed: int, batch: int = 64,
               init: nn.Module | None = None, hidden: int = 64, freeze_init: bool = False,
-              pooler: str = "ss") -> dict:
-    """Held-out mean absolute error per entity and axis, in cm (targets standardised).
-    ``init``: the adapter to start from (a copy is trained, or with ``freeze_init`` kept
-    fixed while only the head learns), else a fresh ``pooler`` (:func:`fresh_pooler`)."""
+              pooler: str = "ss", yaw_order: int = 0) -> dict:
+    """Held-out mean absolute error per entity and axis, in cm, and with ``yaw_order`` per
+    entity in degrees of yaw (targets ``[N, E, 2 or 4]`` from :func:`placement_targets`,
+    standardised). ``init``: the adapter to start from (a copy is trained, or with
+    ``freeze_init`` kept fixed while only the head learns), else a fresh ``pooler``
+    (:func:`fresh_pooler`)."""
     if freeze_init and init is None:
         raise ValueError("freeze_init needs an init adapter")
+    if train_y.shape[-1] != (4 if yaw_order else 2):
+        raise ValueError(f"targets of last size {train_y.shape[-1]} do not match yaw_order {yaw_order} "
+                         f"(x/y, then cos/sin of the yaw when it is not 0)")
     torch.manual_seed(seed)
     flat_train = train_y.reshape(len(train_y), -1)
     mean, std = flat_train.mean(0), flat_train.std(0).clamp_min(1e-6)
     start = copy.deepcopy(init) if init is not None else fresh_pooler(pooler, train_x.shape[1], hidden)
-    model = PlacementHead(start, train_y.shape[1])
+    model = PlacementHead(start, flat_train.shape[1])
     if freeze_init:
         model.adapter.requires_grad_(False)
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-3, weight_decay=1e-4)
@@ -177,14 +200,18 @@ def fit_probe(train_x, train_y, test_x, test_y, *, steps: int, seed: int, batch:
         sched.step()
     model.eval()
 
-    def error(x, y):
+    def errors(x, y):
         with torch.no_grad():
             pred = model(x) * std + mean
-        return (pred - y.reshape(len(y), -1)).abs().mean(0).reshape(y.shape[1:]) * 100.0
+        return placement_errors(pred.reshape(y.shape), y, yaw_order)
 
-    guess = (mean - test_y.reshape(len(test_y), -1)).abs().mean(0).reshape(test_y.shape[1:]) * 100.0
-    return {"test_cm": error(test_x, test_y).tolist(), "train_cm": error(train_x, train_y).tolist(),
-            "mean_guess_cm": guess.tolist()}
+    guess = placement_errors(mean.expand(len(test_y), -1).reshape(test_y.shape), test_y, yaw_order)
+    out = {}
+    for split, errs in (("test", errors(test_x, test_y)), ("train", errors(train_x, train_y)), ("mean_guess", guess)):
+        out[f"{split}_cm"] = errs["cm"]
+        if yaw_order:
+            out[f"{split}_yaw_deg"] = errs["yaw_deg"]
+    return out
 
 
 def main(argv=None) -> int:
@@ -205,8 +232,13 @@ def main(argv=None) -> int:
                          "'afa:OUT_DIM' (the attentive pooler; repeatable)")
     ap.add_argument("--frozen-too", action="store_true",
                     help="also probe each --init adapter kept frozen (only the head learns)")
+    ap.add_argument("--yaw", type=int, default=0, metavar="N",
+                    help="also regress each object's yaw, known up to a 1/N turn (1: no symmetry, as Square's "
+                         "nut; 4: a cube); 0 (default): positions only")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
+    if args.yaw < 0:
+        raise SystemExit(f"--yaw {args.yaw}: expected 0 (no yaw) or a symmetry order N >= 1")
     cameras = args.camera or ["agentview"]
     weights = None if args.weights == "random" else args.weights
     arms = []  # (name, fresh pooler or None, saved adapter folder or None, frozen)
@@ -231,7 +263,7 @@ def main(argv=None) -> int:
             raise SystemExit(f"--view {view.name}: unknown task {view.task!r}")
         start = time.time()
         (train_img, train_pos), (test_img, test_pos) = scenes(view.task, view.image_size, [train_seeds, test_seeds],
-                                                              cameras)
+                                                              cameras, args.yaw)
         encoder, provenance = frozen_encoder(view.input_size, weights, cameras)
         for cam in cameras:
             train_x = encoder.encode(cam, torch.from_numpy(train_img[cam]))
@@ -240,7 +272,7 @@ def main(argv=None) -> int:
                 init = None if init_path is None else load_init(init_path, cam, view.input_size)
                 runs = [fit_probe(train_x, torch.from_numpy(train_pos), test_x, torch.from_numpy(test_pos),
                                   steps=args.steps, seed=s, init=init, hidden=args.hidden, freeze_init=frozen,
-                                  pooler=fresh or "ss")
+                                  pooler=fresh or "ss", yaw_order=args.yaw)
                         for s in range(args.probe_seeds)]
                 test = np.mean([r["test_cm"] for r in runs], axis=0)
                 row = {"view": view.name, "task": view.task, "camera_fov": dict(TASKS[view.task].camera_fov),
@@ -249,15 +281,20 @@ def main(argv=None) -> int:
                        "pooler": fresh, "feature_shape": list(train_x.shape[1:]), "runs": runs,
                        "test_cm_mean": test.tolist(), "test_cm_overall": float(test.mean()),
                        "seconds": round(time.time() - start, 1)}
+                yaw_note = ""
+                if args.yaw:
+                    row["test_yaw_deg_mean"] = np.mean([r["test_yaw_deg"] for r in runs], axis=0).tolist()
+                    yaw_note = (f"; yaw {np.round(row['test_yaw_deg_mean'], 1).tolist()} deg (mean guess "
+                                f"{np.round(runs[0]['mean_guess_yaw_deg'], 1).tolist()})")
                 results.append(row)
                 print(f"{view.name:>10} {cam:>9} {init_name:>8} features {tuple(train_x.shape[1:])}: held-out "
                       f"|error| {row['test_cm_overall']:.2f} cm (per entity x/y {np.round(test, 2).tolist()}; "
                       f"mean guess {np.mean(runs[0]['mean_guess_cm']):.2f} cm; train "
-                      f"{np.mean([r['train_cm'] for r in runs]):.2f} cm)", flush=True)
+                      f"{np.mean([r['train_cm'] for r in runs]):.2f} cm){yaw_note}", flush=True)
     if args.out:
         record = {"bench": "placement_probe", "argv": list(sys.argv[1:] if argv is None else argv), "cameras": cameras, "train_seeds": [0, args.train - 1],
                   "test_seeds": [test_seeds[0], test_seeds[-1]], "steps": args.steps, "hidden": args.hidden,
-                  "probe_seeds": args.probe_seeds, "backbone": "efficientnet_lite0",
+                  "probe_seeds": args.probe_seeds, "yaw_order": args.yaw, "backbone": "efficientnet_lite0",
                   "backbone_provenance": provenance, "torch": torch.__version__, "results": results}
         atomic_write_json(args.out, record)
         print(f"wrote {args.out}")

@@ -329,3 +329,34 @@ def test_lite_robot_assets_are_per_install_and_relink_to_it(tmp_path, monkeypatc
     text = open(lite).read()
     assert text.count("<visual") == 1 and "<collision" in text
     assert maniskill_env._write_lite_urdf(str(urdf)) == lite  # idempotent
+
+
+def _simulators_object_pose(backend, source: str):
+    """A scene object's pose (position, quaternion w, x, y, z) by another path than
+    ``Backend.object_poses``: robosuite's own object observations, ManiSkill's task attribute."""
+    if backend.spec.simulator == "maniskill":
+        pose = getattr(backend.env, source).pose
+        return pose.p[0].cpu().numpy(), pose.q[0].cpu().numpy()
+    obs = backend.env._get_observations(force_update=True)
+    x, y, z, w = obs[f"{source}_quat"]
+    return obs[f"{source}_pos"], np.array([w, x, y, z])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ["square", "stack_cube"])
+def test_object_poses_are_where_the_simulator_puts_each_object(task):
+    env = make_env(task, image_size=32, seed=0)
+    try:
+        env.reset()
+        poses = env.backend.object_poses()
+        assert list(poses) == list(TASKS[task].entities[1:])
+        for entity, (position, quat) in poses.items():
+            ref_position, ref_quat = _simulators_object_pose(env.backend, TASKS[task].entity_sources[entity][0])
+            np.testing.assert_allclose(position, ref_position, atol=1e-5)
+            assert abs(float(np.dot(quat, ref_quat))) == pytest.approx(1.0, abs=1e-5)  # q and -q: one rotation
+        env.set_seed(1)
+        env.reset()
+        moved = env.backend.object_poses()
+        assert all(not np.allclose(moved[e][0], poses[e][0]) for e in poses)  # placements are random
+    finally:
+        env.close()

@@ -4,6 +4,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -80,3 +81,65 @@ def test_probe_builds_the_fresh_pooler_it_is_asked_for(probe):
     for bad in ("afa:x", "ss:32", "mlp", "afa:0"):
         with pytest.raises(Exception, match="expected 'ss', 'afa' or 'afa:OUT_DIM'"):
             probe.pooler_arg(bad)
+
+
+def _quat_of_yaw(yaw):
+    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+
+def test_targets_hold_yaw_up_to_the_objects_symmetry(probe):
+    poses = {"nut": (np.array([0.1, -0.2, 0.8]), _quat_of_yaw(0.3)),
+             "cube": (np.array([0.0, 0.05, 0.8]), _quat_of_yaw(0.3 + np.pi / 2))}
+    plain = probe.placement_targets(poses)
+    assert plain.shape == (2, 2) and np.allclose(plain, [[0.1, -0.2], [0.0, 0.05]])
+    once = probe.placement_targets(poses, yaw_order=1)
+    assert np.allclose(once[0, 2:], [np.cos(0.3), np.sin(0.3)], atol=1e-6)
+    assert not np.allclose(once[0, 2:], once[1, 2:], atol=1e-3)  # a quarter turn apart
+    quarter = probe.placement_targets(poses, yaw_order=4)
+    assert np.allclose(quarter[0, 2:], quarter[1, 2:], atol=1e-5)  # the same to a cube
+    assert probe.yaw_of(_quat_of_yaw(-2.5)) == pytest.approx(-2.5)
+
+
+def test_yaw_errors_are_wrapped_angles_in_degrees_of_yaw(probe):
+    def target(yaw, order):
+        return torch.tensor([[[0.0, 0.0, np.cos(order * yaw), np.sin(order * yaw)]]], dtype=torch.float32)
+
+    # 179 deg against -179 deg is 2 deg of yaw, not 358
+    err = probe.placement_errors(target(np.deg2rad(179), 1), target(np.deg2rad(-179), 1), yaw_order=1)
+    assert err["yaw_deg"][0] == pytest.approx(2.0, abs=1e-3) and err["cm"] == [[0.0, 0.0]]
+    # to a cube 10 deg and 80 deg are 20 deg apart (80 is -10 after a quarter turn)
+    err = probe.placement_errors(target(np.deg2rad(10), 4), target(np.deg2rad(80), 4), yaw_order=4)
+    assert err["yaw_deg"][0] == pytest.approx(20.0, abs=1e-3)
+
+
+def _handle_features(n, seed, channels=8, size=15):
+    """One object at a random cell with a handle 4 cells away in the direction of its yaw:
+    a body blob in channel 0 and a handle blob in channel 1."""
+    g = torch.Generator().manual_seed(seed)
+    centre = torch.randint(4, size - 4, (n, 2), generator=g)
+    yaw = torch.rand(n, generator=g) * 2 * torch.pi - torch.pi
+    handle = (centre + 4 * torch.stack([torch.cos(yaw), torch.sin(yaw)], 1)).round().long()
+    feats = torch.randn(n, channels, size, size, generator=g) * 0.1
+    rows = torch.arange(n)
+    feats[rows, 0, centre[:, 1], centre[:, 0]] += 5.0
+    feats[rows, 1, handle[:, 1], handle[:, 0]] += 5.0
+    targets = torch.stack([centre[:, 0] * 0.01, centre[:, 1] * 0.01, torch.cos(yaw), torch.sin(yaw)], 1)
+    return feats, targets[:, None].float()
+
+
+def test_probe_reads_a_yaw_the_features_encode_and_not_one_they_do_not(probe):
+    train_x, train_y = _handle_features(256, seed=0)
+    test_x, test_y = _handle_features(128, seed=1)
+    out = probe.fit_probe(train_x, train_y, test_x, test_y, steps=400, seed=0, yaw_order=1, hidden=32)
+    guess = out["mean_guess_yaw_deg"][0]
+    assert guess > 60.0  # yaw uniform over the full turn: about 90 deg from any one guess
+    assert out["test_yaw_deg"][0] < guess / 2, out
+    shuffled = test_x[torch.randperm(128, generator=torch.Generator().manual_seed(2))]
+    blind = probe.fit_probe(train_x, train_y, shuffled, test_y, steps=100, seed=0, yaw_order=1, hidden=32)
+    assert blind["test_yaw_deg"][0] > 0.7 * guess
+
+
+def test_probe_refuses_targets_that_do_not_match_the_yaw_order(probe):
+    x, y = _blob_features(8, seed=0)
+    with pytest.raises(ValueError, match="yaw_order 1"):
+        probe.fit_probe(x, y, x, y, steps=1, seed=0, yaw_order=1)

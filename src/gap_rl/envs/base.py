@@ -71,6 +71,12 @@ class Backend:
         """Segmentation ids of each entity (TaskSpec order) in ``camera``'s images."""
         raise NotImplementedError
 
+    def object_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:  # pragma: no cover
+        """World pose of each non-robot entity now (TaskSpec order): ``{entity: (position
+        [3], quaternion w, x, y, z [4])}``, float64. An entity of several sources gets their
+        mean position and its first source's orientation."""
+        raise NotImplementedError
+
     def state_dim(self) -> int:  # pragma: no cover
         raise NotImplementedError
 

@@ -225,6 +225,21 @@ class RobosuiteBackend(Backend):
             out.append(np.array([index[n] for n in names], dtype=np.int64))
         return out
 
+    def object_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        objects = {o.name: o for o in self.env.model.mujoco_objects}
+        sim = self.env.sim
+        out = {}
+        for ent in self.spec.entities[1:]:
+            names = self.spec.entity_sources[ent]
+            missing = [n for n in names if n not in objects]
+            if missing:
+                raise KeyError(f"{self.spec.name}: entity {ent!r} sources {missing} are not scene objects "
+                               f"(known: {sorted(objects)})")
+            bodies = [sim.model.body_name2id(objects[n].root_body) for n in names]
+            out[ent] = (np.mean([sim.data.body_xpos[b] for b in bodies], axis=0).astype(np.float64),
+                        np.array(sim.data.body_xquat[bodies[0]], dtype=np.float64))
+        return out
+
     def state_dim(self) -> int:
         return int(self.env.sim.get_state().flatten().shape[0])
 
