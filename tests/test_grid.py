@@ -809,9 +809,8 @@ def test_dry_run_without_api_lists_runs(tmp_path):
 def test_square_scenes_is_square_5seeds_with_gap_anchored_on_square_reset_scenes():
     reference = {r.id: r.config for r in load_grid("square_5seeds").runs}
     grid = load_grid("square_scenes")
-    assert grid.name == "square_curve"  # one results folder: the SS runs are square_5seeds'
-    ss = {r.id: r.config for r in grid.runs if r.config["method"] == "ss"}
-    assert ss == {i: c for i, c in reference.items() if c["method"] == "ss"}
+    assert grid.name == "square_curve"  # one results folder: square_5seeds' runs are reused
+    assert {r.id: r.config for r in grid.runs if r.id in reference} == reference  # all of them: one report
     new = [r.config for r in grid.runs if r.id not in reference]
     assert [c["seed"] for c in new] == [4, 3, 0, 1, 2]  # the seeds whose SS demos this machine rebuilds first
     for cfg in new:
