@@ -360,3 +360,18 @@ def test_object_poses_are_where_the_simulator_puts_each_object(task):
         assert all(not np.allclose(moved[e][0], poses[e][0]) for e in poses)  # placements are random
     finally:
         env.close()
+
+
+@pytest.mark.slow
+def test_object_poses_name_a_source_the_scene_lacks():
+    import dataclasses
+
+    env = make_env("square", image_size=32, seed=0)
+    try:
+        env.reset()
+        backend = env.backend
+        backend.spec = dataclasses.replace(backend.spec, entity_sources={"square_nut": ("NoSuchNut",)})
+        with pytest.raises(KeyError, match="NoSuchNut.*SquareNut"):
+            backend.object_poses()
+    finally:
+        env.close()

@@ -77,6 +77,16 @@ class Backend:
         mean position and its first source's orientation."""
         raise NotImplementedError
 
+    def _present_sources(self, entity: str, known, what: str) -> tuple[str, ...]:
+        """``entity``'s sources (``TaskSpec.entity_sources``), or a KeyError naming those
+        missing from ``known`` (the simulator's ``what``)."""
+        names = self.spec.entity_sources[entity]
+        missing = [n for n in names if n not in known]
+        if missing:
+            raise KeyError(f"{self.spec.name}: entity {entity!r} sources {missing} are not {what} "
+                           f"(known: {sorted(known)})")
+        return names
+
     def state_dim(self) -> int:  # pragma: no cover
         raise NotImplementedError
 

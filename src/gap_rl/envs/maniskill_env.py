@@ -241,12 +241,7 @@ class ManiSkillBackend(Backend):
         actors = self.env.scene.actors
         out = {}
         for ent in self.spec.entities[1:]:
-            names = self.spec.entity_sources[ent]
-            missing = [n for n in names if n not in actors]
-            if missing:
-                raise KeyError(f"{self.spec.name}: entity {ent!r} sources {missing} are not scene actors "
-                               f"(known: {sorted(actors)})")
-            poses = [actors[n].pose for n in names]
+            poses = [actors[n].pose for n in self._present_sources(ent, actors, "scene actors")]
             out[ent] = (np.mean([p.p[0].cpu().numpy() for p in poses], axis=0).astype(np.float64),
                         poses[0].q[0].cpu().numpy().astype(np.float64))
         return out

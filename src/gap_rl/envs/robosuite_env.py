@@ -230,11 +230,7 @@ class RobosuiteBackend(Backend):
         sim = self.env.sim
         out = {}
         for ent in self.spec.entities[1:]:
-            names = self.spec.entity_sources[ent]
-            missing = [n for n in names if n not in objects]
-            if missing:
-                raise KeyError(f"{self.spec.name}: entity {ent!r} sources {missing} are not scene objects "
-                               f"(known: {sorted(objects)})")
+            names = self._present_sources(ent, objects, "scene objects")
             bodies = [sim.model.body_name2id(objects[n].root_body) for n in names]
             out[ent] = (np.mean([sim.data.body_xpos[b] for b in bodies], axis=0).astype(np.float64),
                         np.array(sim.data.body_xquat[bodies[0]], dtype=np.float64))
