@@ -109,3 +109,21 @@ def test_reset_scenes_are_a_proxy_file_of_their_own_and_leave_the_demo_keys_as_t
     assert adapter2.depends == (scenes.key,) and adapter2.key != adapter.key
     with pytest.raises(ValueError, match="'proxy.frames': 'resets' frames carry no expert actions"):
         experiment.validate_run({**scenes_cfg, "method": "policy_pretrain"})
+
+
+def test_the_cover_term_is_opt_in_and_leaves_the_adapters_built_before_it_their_keys():
+    from gap_rl.grid.spec import load_grid
+
+    default = load_grid("default").runs
+    gap = next(r.config for r in default if r.config["method"] == "gap")
+    adapter = experiment.shared_artifacts(gap)[-1]
+    # the Lift adapter of the shipped grids' results (docs/results/square/probe/probe_n30.json names it)
+    assert adapter.key == "gap_adapter-1c78cbc57c08" and "lambda_cover" not in adapter.config["proxy"]
+    assert RunConfig.from_dict({}).proxy.terms == ["center", "spread", "div"]
+    cover = {**gap, "proxy": {**gap["proxy"], "terms": ["center", "spread", "div", "cover"]}}
+    experiment.validate_run(cover)
+    heavier = {**cover, "proxy": {**cover["proxy"], "lambda_cover": 3}}
+    keys = {a.key for a in (adapter, experiment.shared_artifacts(cover)[-1], experiment.shared_artifacts(heavier)[-1])}
+    assert len(keys) == 3
+    with pytest.raises(ConfigError, match="'proxy.lambda_cover': must be >= 0"):
+        RunConfig.from_dict({"proxy": {"lambda_cover": -1}})

@@ -136,3 +136,77 @@ def test_gradients_reach_the_adapter_through_the_loss():
     sum(v for k, v in out.items() if k.startswith("loss_")).backward()
     grad = adapter.conv[0].weight.grad
     assert grad is not None and grad.abs().sum() > 0
+
+
+def horizontal_bar_mask():
+    # 8x8 image, rows 3-4 all across: a bar along x through the centre, centroid (0, 0)
+    m = torch.zeros(1, 1, 8, 8, dtype=torch.bool)
+    m[0, 0, 3:5, :] = True
+    return m
+
+
+def test_cover_is_the_two_sided_chamfer_to_the_mask_pixels():
+    loss = GAPLoss(terms=("cover",))
+    centres = torch.tensor([[-0.75, -0.75], [-0.25, -0.75], [-0.75, -0.25], [-0.25, -0.25]])  # the 4 mask pixels
+    on_every_pixel = loss(td(centres[None], top_left_quarter_mask()[None]))
+    assert on_every_pixel["cover"].item() == pytest.approx(0.0, abs=1e-9)
+    # all four on one pixel: on the mask, but the other pixels are 0.5, 0.5 and 0.5 * sqrt(2) away
+    one_corner = loss(td(centres[:1].expand(4, 2)[None], top_left_quarter_mask()[None]))
+    assert one_corner["cover"].item() == pytest.approx((0 + 0.25 + 0.25 + 0.5) / 4, rel=1e-5)
+    # off the mask by 0.25 in y from the two top pixels' row, which stays uncovered by 0.25 ... 0.75
+    shifted = loss(td((centres + torch.tensor([0.0, 1.0]))[None], top_left_quarter_mask()[None]))
+    assert shifted["cover"].item() > one_corner["cover"].item()
+
+
+def test_cover_tells_an_object_from_its_rotated_copy_where_the_paper_terms_do_not():
+    along = torch.tensor([[-0.6, 0.0], [-0.2, 0.0], [0.2, 0.0], [0.6, 0.0]])[None]
+    across = along.flip(-1)  # the same keypoints turned 90 degrees about the centroid
+    loss = GAPLoss(terms=("center", "spread", "div", "cover"))
+    a, b = loss(td(along, horizontal_bar_mask())), loss(td(across, horizontal_bar_mask()))
+    for name in ("center", "spread", "div"):
+        assert a[name].item() == pytest.approx(b[name].item(), abs=1e-9)
+    assert a["cover"].item() < 0.25 * b["cover"].item()
+
+
+def test_cover_descent_spreads_the_keypoints_over_the_mask():
+    from gap_rl.keypoint_metrics import on_mask_fraction
+
+    kp = torch.tensor([[[0.5, 0.6], [0.55, 0.6], [0.6, 0.65], [0.5, 0.7]]], requires_grad=True)  # below the bar
+    loss = GAPLoss(terms=("cover",))
+    opt = torch.optim.SGD([kp], lr=0.5)
+    for _ in range(300):
+        opt.zero_grad()
+        loss(td(kp, horizontal_bar_mask()))["loss_cover"].backward()
+        opt.step()
+    final = kp.detach()
+    assert on_mask_fraction(final, horizontal_bar_mask()).item() == 1.0
+    assert final[0, :, 0].min() < -0.3 and final[0, :, 0].max() > 0.3  # out to both ends of the bar
+
+
+def test_cover_is_off_unless_asked_for_and_weighted_when_it_is():
+    kp, masks = square(-0.4, -0.5, 0.05)[None], top_left_quarter_mask()[None]
+    paper = GAPLoss()(td(kp, masks))
+    assert "loss_cover" not in paper.keys() and "cover" not in paper.keys()  # not even computed
+    unit = GAPLoss(terms=("center", "spread", "div", "cover"))(td(kp, masks))
+    heavier = GAPLoss(terms=("center", "spread", "div", "cover"), lambda_cover=2.5)(td(kp, masks))
+    assert unit["cover"].item() > 0
+    assert heavier["loss_cover"].item() == pytest.approx(2.5 * unit["cover"].item(), rel=1e-6)
+    for name in ("center", "spread", "div"):
+        assert unit[f"loss_{name}"].item() == paper[f"loss_{name}"].item()
+    empty = GAPLoss(terms=("cover",))(td(kp.requires_grad_(), torch.zeros_like(masks)))
+    empty["loss_cover"].backward()
+    assert empty["loss_cover"].item() == 0.0 and torch.isfinite(kp.grad).all()
+
+
+def test_cover_in_chunks_is_the_cover_in_one_piece(monkeypatch):
+    from gap_rl.objectives import gap
+
+    gen = torch.Generator().manual_seed(0)
+    kp = torch.rand(7, 4, 2, generator=gen) * 2 - 1
+    masks = torch.rand(7, 2, 8, 8, generator=gen) > 0.7
+    masks[3] = False  # one sample with both masks empty
+    whole, _ = gap.gap_terms(kp, masks, delta_min=0.15, spread_scale=0.8)
+    monkeypatch.setattr(gap, "_COVER_CHUNK", 3 * 2 * 2 * 64)  # three samples a chunk: 3 + 3 + 1
+    chunked, _ = gap.gap_terms(kp, masks, delta_min=0.15, spread_scale=0.8)
+    torch.testing.assert_close(chunked["cover"], whole["cover"])
+    assert (whole["cover"][3] == 0).all() and (whole["cover"] > 0).sum() >= 10

@@ -818,3 +818,17 @@ def test_square_scenes_is_square_5seeds_with_gap_anchored_on_square_reset_scenes
         assert cfg["proxy"] == {**lift["proxy"], "task": "square", "entities": ["square_nut"],
                                 "frames": "resets", "num_demos": 2000}
         assert {**cfg, "proxy": lift["proxy"]} == lift
+
+
+def test_square_scenes_cover_is_square_scenes_with_the_cover_term_added():
+    reference = {r.id: r.config for r in load_grid("square_scenes").runs}
+    grid = load_grid("square_scenes_cover")
+    assert grid.name == "square_curve"  # one results folder, one four-arm report
+    assert {r.id: r.config for r in grid.runs if r.id in reference} == reference
+    new = [r.config for r in grid.runs if r.id not in reference]
+    assert [c["seed"] for c in new] == [4, 3, 0, 1, 2]
+    for cfg in new:
+        scenes = next(c for c in reference.values()
+                      if c["seed"] == cfg["seed"] and c.get("proxy", {}).get("frames") == "resets")
+        assert cfg["proxy"] == {**scenes["proxy"], "terms": ["center", "spread", "div", "cover"]}
+        assert {**cfg, "proxy": scenes["proxy"]} == scenes

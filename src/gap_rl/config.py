@@ -17,7 +17,7 @@ from typing import Any
 
 from gap_rl.data.collection import FRAME_SOURCES
 from gap_rl.devices import AUTOCAST_CHOICES, DeviceError, check_device_name
-from gap_rl.objectives.gap import DEFAULT_DELTA_MIN, DEFAULT_SPREAD_SCALE, DEFAULT_WEIGHTS, GAP_TERMS
+from gap_rl.objectives.gap import DEFAULT_DELTA_MIN, DEFAULT_SPREAD_SCALE, DEFAULT_WEIGHTS, GAP_TERMS, PAPER_TERMS
 
 
 class ConfigError(ValueError):
@@ -41,11 +41,12 @@ class ProxyConfig:
     steps: int = 10_000
     batch_size: int = 64
     lr: float = 1e-3
-    terms: list = field(default_factory=lambda: list(GAP_TERMS))
+    terms: list = field(default_factory=lambda: list(PAPER_TERMS))  # any of GAP_TERMS
     entities: list | None = None  # mask entities the keypoint groups follow (default: all)
     lambda_center: float = DEFAULT_WEIGHTS["center"]
     lambda_spread: float = DEFAULT_WEIGHTS["spread"]
     lambda_div: float = DEFAULT_WEIGHTS["div"]
+    lambda_cover: float = DEFAULT_WEIGHTS["cover"]  # used when terms holds "cover"
     delta_min: float = DEFAULT_DELTA_MIN
     spread_scale: float = DEFAULT_SPREAD_SCALE
     seed: int = 0
@@ -170,7 +171,7 @@ class RunConfig:
         for key, value in positive.items():
             if not value > 0:
                 raise ConfigError(f"run config {key!r}: must be > 0, got {value!r}")
-        for key in ("lambda_center", "lambda_spread", "lambda_div", "delta_min"):
+        for key in (*(f"lambda_{t}" for t in GAP_TERMS), "delta_min"):
             if getattr(self.proxy, key) < 0:
                 raise ConfigError(f"run config 'proxy.{key}': must be >= 0, got {getattr(self.proxy, key)!r}")
         for key in ("weight_decay", "warmup_steps"):

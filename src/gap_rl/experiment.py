@@ -32,6 +32,7 @@ from gap_rl.loops.datasets import (
 from gap_rl.methods import (
     METHODS, PRETRAINABLE_POOLERS, build_policy, get_method, trainable_parameters,
 )
+from gap_rl.objectives.gap import DEFAULT_WEIGHTS
 
 def with_defaults(cfg: dict) -> dict:
     """The run config checked (unknown keys, types, ranges) with every unspecified
@@ -115,6 +116,12 @@ def _demo_artifact(task: str, num_demos: int, image_size: int, masks: bool, seed
     return Artifact("demos", _key("demos", config), config)
 
 
+# Proxy settings added after adapters were first built, with their defaults: left out of an
+# adapter's key at that default, so the adapters built before them keep their keys.
+PROXY_KEYS_ADDED_LATER = {"lambda_cover": DEFAULT_WEIGHTS["cover"]}
+_UNSET = object()
+
+
 def shared_artifacts(cfg: dict) -> list[Artifact]:
     """What the run needs that other runs may share, dependencies first."""
     cfg = with_defaults(cfg)
@@ -127,7 +134,8 @@ def shared_artifacts(cfg: dict) -> list[Artifact]:
                                proxy["frames"])
         # the demo file's key already says which task and frames
         config = {"demos": demos.key, "backbone": _backbone_cfg(cfg), "adapter": cfg["adapter"],
-                  "proxy": {k: v for k, v in proxy.items() if k not in ("task", "frames")}}
+                  "proxy": {k: v for k, v in proxy.items()
+                            if k not in ("task", "frames") and PROXY_KEYS_ADDED_LATER.get(k, _UNSET) != v}}
         if kind == "proxy_policy_adapter":
             config["policy"] = cfg["policy"]
         out += [demos, Artifact(kind, _key(kind, config), config, (demos.key,), device=cfg["device"])]

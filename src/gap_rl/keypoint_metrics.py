@@ -303,7 +303,8 @@ def keypoint_report(
     entity holds ``visible_fraction``, ``on_mask`` (:func:`on_mask_fraction`),
     ``spread_ratio``, ``sigma_p``, ``sigma_target`` (:func:`spread_ratio`),
     ``center_error`` (mean ``||p_bar - c||``), ``gap_center`` / ``gap_spread`` /
-    ``gap_div`` (the unweighted GAPLoss terms, :func:`gap_rl.objectives.gap.gap_terms`),
+    ``gap_div`` / ``gap_cover`` (the unweighted GAPLoss terms,
+    :func:`gap_rl.objectives.gap.gap_terms`; ``cover`` whether or not it was optimised),
     ``min_pairwise_distance``, ``collapse_fraction`` (below ``delta_min``),
     ``kp_motion`` / ``centroid_motion`` / ``motion_ratio`` / ``jitter``
     (:func:`temporal_jitter`), ``num_visible`` and ``num_pairs``. Mask-based values

@@ -88,7 +88,8 @@ def pretrain_gap(
         adapters = {cam: KeypointAdapter(**kwargs) for cam in cameras}
         loss = GAPLoss(
             adapter_modules(adapters), cameras=cameras, lambda_center=proxy.lambda_center,
-            lambda_spread=proxy.lambda_spread, lambda_div=proxy.lambda_div, delta_min=proxy.delta_min,
+            lambda_spread=proxy.lambda_spread, lambda_div=proxy.lambda_div, lambda_cover=proxy.lambda_cover,
+            delta_min=proxy.delta_min,
             spread_scale=proxy.spread_scale, terms=tuple(proxy.terms),
         )
     loss.to(device)

@@ -11,20 +11,55 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
-from gap_rl.geometry import mask_moments
+from gap_rl.geometry import mask_moments, pixel_centres
 
-GAP_TERMS = ("center", "spread", "div")
-# the paper's settings (§III-C): term weights, the minimum keypoint spacing and the spread target scale
-DEFAULT_WEIGHTS = {"center": 0.3, "spread": 0.5, "div": 2.0}
+PAPER_TERMS = ("center", "spread", "div")
+#: every term the loss knows: the paper's three and ``cover`` (this library's, off by
+#: default), which asks the keypoints to lie on the mask and to cover its shape
+GAP_TERMS = (*PAPER_TERMS, "cover")
+# the paper's settings (§III-C): term weights, the minimum keypoint spacing and the spread
+# target scale; ``cover``'s weight is ours (its squared distances are of the centre term's size)
+DEFAULT_WEIGHTS = {"center": 0.3, "spread": 0.5, "div": 2.0, "cover": 1.0}
 DEFAULT_DELTA_MIN = 0.15
 DEFAULT_SPREAD_SCALE = 0.8
 
 # Distances are sqrt(sum of squares + _EPS): finite gradients when two keypoints coincide.
 _EPS = 1e-12
+_COVER_CHUNK = 2**24  # keypoint-pixel distances held at once by the cover term
 
 
 def _distance(diff: torch.Tensor) -> torch.Tensor:
     return (diff.pow(2).sum(-1) + _EPS).sqrt()
+
+
+def _cover(groups: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
+    """Two-sided squared chamfer distance between each keypoint group and its mask's pixels.
+
+    ``groups [N, M, G, 2]``, ``masks [N, M, H, W]`` -> ``[N, M]``: the mean over keypoints
+    of the squared distance to the nearest mask pixel (keypoints on the object) plus the
+    mean over mask pixels of the squared distance to the nearest keypoint (the object's
+    whole shape covered, its protrusions too). The centroid and one radius that the
+    paper's terms match are the same for an object and its rotated copy; this term is not.
+    Empty masks give 0. Samples go through in chunks of about ``_COVER_CHUNK`` distances,
+    so a metrics pass over thousands of frames stays small.
+    """
+    height, width = masks.shape[-2:]
+    ys = pixel_centres(height, device=masks.device, dtype=groups.dtype)
+    xs = pixel_centres(width, device=masks.device, dtype=groups.dtype)
+    grid = torch.stack(torch.meshgrid(xs, ys, indexing="xy"), dim=-1).reshape(-1, 2)  # [HW, 2] (x, y)
+    # beyond any squared distance in [-1, 1]^2 (at most 8): off-mask pixels never win a min
+    far = torch.full((), 10.0, dtype=groups.dtype, device=groups.device)
+    per_sample = max(1, groups[0, ..., 0].numel() * grid.shape[0])
+    step = max(1, _COVER_CHUNK // per_sample)
+    out = []
+    for start in range(0, groups.shape[0], step):
+        g, on = groups[start:start + step], masks[start:start + step].flatten(-2)  # on: [n, M, HW]
+        d2 = (g.unsqueeze(-2) - grid).pow(2).sum(-1)  # [n, M, G, HW]
+        to_mask = torch.where(on.unsqueeze(-2), d2, far).amin(dim=-1).mean(dim=-1)
+        count = on.sum(-1)
+        to_keypoint = (d2.amin(dim=-2) * on).sum(-1) / count.clamp_min(1)
+        out.append(torch.where(count > 0, to_mask + to_keypoint, torch.zeros_like(to_mask)))
+    return torch.cat(out) if out else groups.new_zeros(groups.shape[:2])
 
 
 def gap_terms(
@@ -33,12 +68,15 @@ def gap_terms(
     *,
     delta_min: float,
     spread_scale: float,
+    with_cover: bool = True,
 ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
     """Unweighted GAP terms per (sample, entity).
 
     ``keypoints [N, K, 2]``, ``masks [N, M, H, W]`` bool. Keypoint group m (the m-th
-    contiguous block of K // M) belongs to mask m. Returns the three terms, each
-    ``[N, M]``, and ``valid [N, M]`` (mask non-empty). Invalid pairs hold zeros.
+    contiguous block of K // M) belongs to mask m. Returns the terms of :data:`GAP_TERMS`
+    (``cover`` only ``with_cover``: it costs a distance per keypoint and pixel, more than
+    the other three together), each ``[N, M]``, and ``valid [N, M]`` (mask non-empty).
+    Invalid pairs hold zeros.
     """
     n, k, _ = keypoints.shape
     m = masks.shape[1]
@@ -61,8 +99,10 @@ def gap_terms(
     else:  # a single keypoint has no neighbour to keep away from
         div = torch.zeros_like(center)
 
-    terms = {name: torch.where(valid, value, torch.zeros_like(value))
-             for name, value in zip(GAP_TERMS, (center, spread, div))}
+    values = {"center": center, "spread": spread, "div": div}
+    if with_cover:
+        values["cover"] = _cover(groups, masks)
+    terms = {name: torch.where(valid, value, torch.zeros_like(value)) for name, value in values.items()}
     return terms, valid
 
 
@@ -73,7 +113,10 @@ class GAPLoss(LossModule):
     supervised by mask m: its mean is pulled onto the mask centroid (``center``), its
     mean distance to that mean is matched to ``spread_scale * sqrt(area / pi)``
     (``spread``), and keypoints closer than ``delta_min`` to their nearest group-mate
-    are pushed apart (``div``). Coordinates and areas use the pixel-centre [-1, 1]
+    are pushed apart (``div``). The optional ``cover`` term (not the paper's; see
+    :func:`_cover`) pulls the group onto the mask's pixels and over its whole shape;
+    it is computed, and reported, only when ``terms`` holds it.
+    Coordinates and areas use the pixel-centre [-1, 1]
     convention of :mod:`gap_rl.geometry`. Entities with an empty mask in a sample are
     skipped; each term is the mean over the valid (camera, sample, entity) triples and
     is zero when there are none.
@@ -84,8 +127,9 @@ class GAPLoss(LossModule):
             parameters a trainer optimises. Without it the keypoints must be present.
         cameras: camera names; keys are then ``(cam, keypoints)`` / ``(cam, masks)``.
             ``None`` reads the keys at the root.
-        terms: which terms contribute a ``loss_*`` entry (the loss ablation);
-            the others are still reported, detached, as diagnostics.
+        terms: which terms contribute a ``loss_*`` entry (default the paper's three;
+            fewer for the loss ablation); the paper's other terms are still reported,
+            detached, as diagnostics.
 
     Returns a TensorDict with ``loss_<term>`` (weighted) for each enabled term and
     the unweighted ``<term>`` values plus ``num_valid`` as diagnostics.
@@ -113,9 +157,10 @@ class GAPLoss(LossModule):
         lambda_center: float = DEFAULT_WEIGHTS["center"],
         lambda_spread: float = DEFAULT_WEIGHTS["spread"],
         lambda_div: float = DEFAULT_WEIGHTS["div"],
+        lambda_cover: float = DEFAULT_WEIGHTS["cover"],
         delta_min: float = DEFAULT_DELTA_MIN,
         spread_scale: float = DEFAULT_SPREAD_SCALE,
-        terms: Iterable[str] = GAP_TERMS,
+        terms: Iterable[str] = PAPER_TERMS,
     ):
         super().__init__()
         terms = tuple(terms)
@@ -126,7 +171,7 @@ class GAPLoss(LossModule):
             raise ValueError(f"need delta_min >= 0 and spread_scale > 0, got {delta_min}, {spread_scale}")
         self.adapter_network = adapter_network
         self.cameras = tuple(cameras) if cameras is not None else None
-        self.weights = {"center": lambda_center, "spread": lambda_spread, "div": lambda_div}
+        self.weights = {"center": lambda_center, "spread": lambda_spread, "div": lambda_div, "cover": lambda_cover}
         self.delta_min = delta_min
         self.spread_scale = spread_scale
         self.terms = terms
@@ -178,18 +223,19 @@ class GAPLoss(LossModule):
         for kp_key, mask_key in self.key_pairs():
             keypoints, masks = self._read_pair(tensordict, kp_key, mask_key)
             terms, valid = gap_terms(
-                keypoints, masks, delta_min=self.delta_min, spread_scale=self.spread_scale
+                keypoints, masks, delta_min=self.delta_min, spread_scale=self.spread_scale,
+                with_cover="cover" in self.terms,
             )
             cam_sums = {name: value.sum() for name, value in terms.items()}
             cam_valid = valid.sum()
             if sums is None:
                 sums, num_valid = cam_sums, cam_valid
             else:
-                sums = {name: sums[name] + cam_sums[name] for name in GAP_TERMS}
+                sums = {name: sums[name] + cam_sums[name] for name in sums}
                 num_valid = num_valid + cam_valid
         denominator = num_valid.clamp_min(1).to(sums["center"].dtype)
         out = {}
-        for name in GAP_TERMS:
+        for name in sums:
             mean = sums[name] / denominator
             if name in self.terms:
                 out[f"loss_{name}"] = self.weights[name] * mean
