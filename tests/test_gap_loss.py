@@ -206,7 +206,28 @@ def test_cover_in_chunks_is_the_cover_in_one_piece(monkeypatch):
     masks = torch.rand(7, 2, 8, 8, generator=gen) > 0.7
     masks[3] = False  # one sample with both masks empty
     whole, _ = gap.gap_terms(kp, masks, delta_min=0.15, spread_scale=0.8)
-    monkeypatch.setattr(gap, "_COVER_CHUNK", 3 * 2 * 2 * 64)  # three samples a chunk: 3 + 3 + 1
+    largest = int(masks.flatten(-2).sum(-1).max())
+    monkeypatch.setattr(gap, "_COVER_CHUNK", 3 * 2 * 2 * largest)  # three samples a chunk: 3 + 3 + 1
+    calls = []
+    monkeypatch.setattr(gap.torch, "argsort", lambda *a, **k: calls.append(1) or torch.sort(*a, **k).indices)
     chunked, _ = gap.gap_terms(kp, masks, delta_min=0.15, spread_scale=0.8)
+    assert len(calls) == 3
     torch.testing.assert_close(chunked["cover"], whole["cover"])
     assert (whole["cover"][3] == 0).all() and (whole["cover"] > 0).sum() >= 10
+
+
+def test_cover_matches_a_pixel_by_pixel_reference():
+    gen = torch.Generator().manual_seed(1)
+    kp = torch.rand(5, 6, 2, generator=gen) * 2 - 1
+    masks = torch.rand(5, 2, 6, 9, generator=gen) > 0.6  # two groups of 3; masks of different sizes
+    from gap_rl.objectives.gap import gap_terms
+
+    got, valid = gap_terms(kp, masks, delta_min=0.15, spread_scale=0.8)
+    for n in range(5):
+        for m in range(2):
+            rows, cols = torch.nonzero(masks[n, m], as_tuple=True)
+            pixels = torch.stack(((2 * cols + 1) / 9 - 1, (2 * rows + 1) / 6 - 1), dim=-1).float()
+            group = kp[n, 3 * m:3 * m + 3]
+            d2 = ((group[:, None] - pixels[None]) ** 2).sum(-1)  # [3, P]
+            want = d2.min(1).values.mean() + d2.min(0).values.mean() if len(pixels) else torch.tensor(0.0)
+            assert got["cover"][n, m].item() == pytest.approx(want.item(), rel=1e-5, abs=1e-7)

@@ -40,25 +40,33 @@ def _cover(groups: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
     mean over mask pixels of the squared distance to the nearest keypoint (the object's
     whole shape covered, its protrusions too). The centroid and one radius that the
     paper's terms match are the same for an object and its rotated copy; this term is not.
-    Empty masks give 0. Samples go through in chunks of about ``_COVER_CHUNK`` distances,
-    so a metrics pass over thousands of frames stays small.
+    Empty masks give 0.
+
+    Only mask pixels are compared (each mask's pixel centres gathered, padded to the
+    largest mask of the chunk), and samples go through in chunks of about
+    ``_COVER_CHUNK`` distances: objects are small, and a metrics pass covers thousands of frames.
     """
     height, width = masks.shape[-2:]
     ys = pixel_centres(height, device=masks.device, dtype=groups.dtype)
     xs = pixel_centres(width, device=masks.device, dtype=groups.dtype)
     grid = torch.stack(torch.meshgrid(xs, ys, indexing="xy"), dim=-1).reshape(-1, 2)  # [HW, 2] (x, y)
-    # beyond any squared distance in [-1, 1]^2 (at most 8): off-mask pixels never win a min
+    on = masks.flatten(-2)  # [N, M, HW]
+    count = on.sum(-1)  # [N, M]
+    # beyond any squared distance in [-1, 1]^2 (at most 8): padding never wins a min
     far = torch.full((), 10.0, dtype=groups.dtype, device=groups.device)
-    per_sample = max(1, groups[0, ..., 0].numel() * grid.shape[0])
-    step = max(1, _COVER_CHUNK // per_sample)
+    largest = max(1, int(count.max())) if count.numel() else 1
+    step = max(1, _COVER_CHUNK // max(1, groups[0, ..., 0].numel() * largest))
     out = []
     for start in range(0, groups.shape[0], step):
-        g, on = groups[start:start + step], masks[start:start + step].flatten(-2)  # on: [n, M, HW]
-        d2 = (g.unsqueeze(-2) - grid).pow(2).sum(-1)  # [n, M, G, HW]
-        to_mask = torch.where(on.unsqueeze(-2), d2, far).amin(dim=-1).mean(dim=-1)
-        count = on.sum(-1)
-        to_keypoint = (d2.amin(dim=-2) * on).sum(-1) / count.clamp_min(1)
-        out.append(torch.where(count > 0, to_mask + to_keypoint, torch.zeros_like(to_mask)))
+        g, c, o = groups[start:start + step], count[start:start + step], on[start:start + step]
+        size = max(1, int(c.max()))
+        first = torch.argsort((~o).to(torch.uint8), dim=-1, stable=True)[..., :size]  # mask pixels first
+        points = grid[first]  # [n, M, P, 2]
+        real = torch.arange(size, device=masks.device) < c.unsqueeze(-1)  # [n, M, P]
+        d2 = (g.unsqueeze(-2) - points.unsqueeze(-3)).pow(2).sum(-1)  # [n, M, G, P]
+        to_mask = torch.where(real.unsqueeze(-2), d2, far).amin(dim=-1).mean(dim=-1)
+        to_keypoint = (d2.amin(dim=-2) * real).sum(-1) / c.clamp_min(1)
+        out.append(torch.where(c > 0, to_mask + to_keypoint, torch.zeros_like(to_mask)))
     return torch.cat(out) if out else groups.new_zeros(groups.shape[:2])
 
 
