@@ -153,9 +153,10 @@ def test_cover_is_the_two_sided_chamfer_to_the_mask_pixels():
     # all four on one pixel: on the mask, but the other pixels are 0.5, 0.5 and 0.5 * sqrt(2) away
     one_corner = loss(td(centres[:1].expand(4, 2)[None], top_left_quarter_mask()[None]))
     assert one_corner["cover"].item() == pytest.approx((0 + 0.25 + 0.25 + 0.5) / 4, rel=1e-5)
-    # off the mask by 0.25 in y from the two top pixels' row, which stays uncovered by 0.25 ... 0.75
+    # moved down by 1.0: two keypoints 0.5 below the mask and two 1.0 below, and each mask
+    # row as far from its nearest keypoint: (0.25 + 1.0) / 2 both ways
     shifted = loss(td((centres + torch.tensor([0.0, 1.0]))[None], top_left_quarter_mask()[None]))
-    assert shifted["cover"].item() > one_corner["cover"].item()
+    assert shifted["cover"].item() == pytest.approx(1.25, rel=1e-5)
 
 
 def test_cover_tells_an_object_from_its_rotated_copy_where_the_paper_terms_do_not():
@@ -222,7 +223,7 @@ def test_cover_matches_a_pixel_by_pixel_reference():
     masks = torch.rand(5, 2, 6, 9, generator=gen) > 0.6  # two groups of 3; masks of different sizes
     from gap_rl.objectives.gap import gap_terms
 
-    got, valid = gap_terms(kp, masks, delta_min=0.15, spread_scale=0.8)
+    got, _ = gap_terms(kp, masks, delta_min=0.15, spread_scale=0.8)
     for n in range(5):
         for m in range(2):
             rows, cols = torch.nonzero(masks[n, m], as_tuple=True)
