@@ -34,7 +34,7 @@ from gap_rl.loops.datasets import features_as_float  # noqa: E402
 from gap_rl.methods import build_policy  # noqa: E402
 from gap_rl.models.adapters import KeypointAdapter  # noqa: E402
 from gap_rl.models.backbones.factory import backbone_from_config  # noqa: E402
-from gap_rl.objectives import GAP_TERMS, GAPLoss  # noqa: E402
+from gap_rl.objectives import GAP_TERMS, PAPER_TERMS, GAPLoss  # noqa: E402
 from gap_rl.objectives.diffusion import DiffusionPolicyLoss  # noqa: E402
 
 CAMS = ("agentview", "wrist")
@@ -116,30 +116,26 @@ def _training_data(args):
 
 def bench_gap(args) -> dict:
     backbone, episodes, cached = _training_data(args)
+    cached_keys = [(c, k) for c in CAMS for k in ("features", "masks")]
+    pixels = torch.cat([e[(CAMS[0], "masks")].flatten(-2).sum(-1).float() for e in cached])
+    print(f"GAP masks: {pixels.mean():.0f} px on average (the cover term costs a distance per keypoint and mask pixel)")
     out = {}
     for hidden in args.hidden:
         adapters = {cam: KeypointAdapter(backbone.out_channels, 16, hidden) for cam in CAMS}
         net = TensorDictSequential(*[TensorDictModule(adapters[c], [(c, "features")], [(c, "keypoints")]) for c in CAMS])
-        loss = GAPLoss(net, cameras=CAMS)
-        optim = torch.optim.AdamW(loss.parameters(), lr=1e-3)
-        for label, eps, keys, prep in (
-            ("cache", cached, [(c, k) for c in CAMS for k in ("features", "masks")], features_as_float),
-            ("no-cache", episodes, [(c, k) for c in CAMS for k in ("pixels", "masks")], _pixels_to_features(backbone)),
+        for label, terms, eps, keys, prep in (
+            ("cache", PAPER_TERMS, cached, cached_keys, features_as_float),
+            ("no-cache", PAPER_TERMS, episodes, [(c, k) for c in CAMS for k in ("pixels", "masks")],
+             _pixels_to_features(backbone)),
+            ("cache+cover", GAP_TERMS, cached, cached_keys, features_as_float),  # the opt-in cover term
         ):
+            loss = GAPLoss(net, cameras=CAMS, terms=terms)
+            optim = torch.optim.AdamW(loss.parameters(), lr=1e-3)
             rb = make_frame_buffer(eps, keys=keys, batch_size=64, seed=0)
             rate = timed(_optimisation_step(rb, loss, optim, prep), n=args.train_steps)
             out[f"hidden{hidden}/{label}"] = rate
-            print(f"GAP pretraining (hidden {hidden:3d}, batch 64, 2 cams, {label:>8}): {rate:6.1f} steps/s"
+            print(f"GAP pretraining (hidden {hidden:3d}, batch 64, 2 cams, {label:>11}): {rate:6.1f} steps/s"
                   f"  -> 10k steps in {10_000 / rate / 60:5.1f} min")
-        # the opt-in cover term (a distance per keypoint and mask pixel), on the cached features
-        loss = GAPLoss(net, cameras=CAMS, terms=GAP_TERMS)
-        optim = torch.optim.AdamW(loss.parameters(), lr=1e-3)
-        rb = make_frame_buffer(cached, keys=[(c, k) for c in CAMS for k in ("features", "masks")], batch_size=64, seed=0)
-        rate = timed(_optimisation_step(rb, loss, optim, features_as_float), n=args.train_steps)
-        out[f"hidden{hidden}/cache+cover"] = rate
-        pixels = torch.cat([e[(CAMS[0], "masks")].flatten(-2).sum(-1).float() for e in cached])
-        print(f"GAP pretraining (hidden {hidden:3d}, batch 64, 2 cams, cache, + cover term; masks of "
-              f"{pixels.mean():.0f} px on average): {rate:6.1f} steps/s")
     return out
 
 

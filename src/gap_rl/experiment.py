@@ -32,7 +32,6 @@ from gap_rl.loops.datasets import (
 from gap_rl.methods import (
     METHODS, PRETRAINABLE_POOLERS, build_policy, get_method, trainable_parameters,
 )
-from gap_rl.objectives.gap import DEFAULT_WEIGHTS
 
 def with_defaults(cfg: dict) -> dict:
     """The run config checked (unknown keys, types, ranges) with every unspecified
@@ -118,7 +117,7 @@ def _demo_artifact(task: str, num_demos: int, image_size: int, masks: bool, seed
 
 # Proxy settings added after adapters were first built, with their defaults: left out of an
 # adapter's key at that default, so the adapters built before them keep their keys.
-PROXY_KEYS_ADDED_LATER = {"lambda_cover": DEFAULT_WEIGHTS["cover"]}
+PROXY_KEYS_ADDED_LATER = {key: getattr(ProxyConfig(), key) for key in ("lambda_cover",)}
 _UNSET = object()
 
 
