@@ -132,6 +132,43 @@ def test_model_commands_take_a_device_and_refuse_a_bad_one_naming_it(cmd, capsys
     assert "device 'gpu': expected 'auto', 'cpu', 'cuda' or 'cuda:N'" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("cmd, argv, expected", [
+    ("pretrain", ["--data", "{tmp}/none.hdf5", "--out", "{tmp}/gap", *BACKBONE], "{tmp}/none.hdf5: no such demo file"),
+    ("train", ["--data", "{tmp}/none.hdf5", "--out", "{tmp}/pol", "--num-demos", "3", "--method", "ss", *BACKBONE],
+     "{tmp}/none.hdf5: no such demo file"),
+    ("evaluate", ["--policy", "{tmp}/pol", "--task", "can"], "policy folder {tmp}/pol has no policy.json"),
+    ("evaluate", ["--policy", "{tmp}/pol", "--task", "cann"], "unknown task 'cann'; known tasks: ["),
+    ("collect", ["--task", "cann", "--num-demos", "1", "--out", "{tmp}/c.hdf5"], "unknown task 'cann'; known tasks: ["),
+    ("viz", ["demo", "--data", "{tmp}/none.hdf5", "--random-adapter", "--out", "{tmp}/x.mp4"],
+     "{tmp}/none.hdf5: no such demo file"),
+])
+def test_a_users_error_is_one_line_naming_what_is_wrong_and_exit_status_2(cmd, argv, expected, tmp_path, capsys):
+    import importlib
+
+    module = importlib.import_module(f"gap_rl.cli.{cmd}")
+    assert module.main([a.replace("{tmp}", str(tmp_path)) for a in argv]) == 2
+    err = capsys.readouterr().err
+    assert f"gap-{cmd}: error: {expected.replace('{tmp}', str(tmp_path))}" in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "c.hdf5").exists()
+
+
+def test_an_error_that_is_not_the_users_keeps_its_traceback():
+    from gap_rl.cli._common import reports_user_errors
+
+    @reports_user_errors("gap-x")
+    def broken(argv=None):
+        raise RuntimeError("a bug")
+
+    @reports_user_errors("gap-x", also=(IndexError,))
+    def out_of_range(argv=None):
+        raise IndexError("frame 9")
+
+    with pytest.raises(RuntimeError, match="a bug"):
+        broken([])
+    assert out_of_range([]) == 2
+
+
 def test_collect_says_it_runs_no_model(capsys):
     from gap_rl.cli import collect
 

@@ -239,6 +239,14 @@ def test_error_truncated_file(tmp_path):
     assert str(bad) in _msg(ei)
 
 
+def test_a_missing_demo_file_is_named_by_every_reader(tmp_path):
+    missing = tmp_path / "none.hdf5"
+    for read in (read_demos, list_demos, dataset_info):
+        with pytest.raises(FileNotFoundError, match=f"{missing}: no such demo file"):
+            read(missing)
+    assert not missing.exists()  # reading never creates it
+
+
 def test_error_missing_key(tmp_path):
     path = write_demos(tmp_path / "d.hdf5", [make_episode(5, 0)])
     with h5py.File(path, "a") as f:

@@ -225,3 +225,15 @@ def test_registered_variant_builds_passes_specs_and_has_masks(registry):
             env.reset()
     finally:
         env.close()
+
+
+def test_get_task_returns_a_registered_spec_and_names_the_known_ones_for_an_unknown_name():
+    from gap_rl.envs import TASKS, UnknownTaskError, get_task, make_env
+
+    assert get_task("lift") is TASKS["lift"]
+    with pytest.raises(UnknownTaskError, match=r"unknown task 'lfit'; known tasks: \[.*'lift'"):
+        get_task("lfit")
+    with pytest.raises(UnknownTaskError, match="unknown task 'lfit'"):  # before any simulator loads
+        make_env("lfit")
+    with pytest.raises(UnknownTaskError, match="unknown task 'lfit'"):
+        make_expert("lfit", None)

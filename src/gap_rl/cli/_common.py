@@ -1,9 +1,11 @@
-"""Argument pieces shared by the pretrain / train / evaluate commands."""
+"""Pieces shared by the commands: backbone and device arguments, and how a user's error is reported."""
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
+import sys
 
 
 def add_backbone_args(p: argparse.ArgumentParser) -> None:
@@ -38,3 +40,39 @@ def device_arg(value: str) -> str:
 def add_device_arg(p) -> None:
     p.add_argument("--device", type=device_arg, default="auto",
                    help="where the models run: 'auto' (CUDA when present, default), 'cpu', 'cuda' or 'cuda:N'")
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """What a command's input can cause: a missing file or folder, a malformed demo file, a config
+    value, device or task name that is refused. Each names the file, key or value it is about."""
+    from gap_rl.config import ConfigError
+    from gap_rl.data import DemoDataError
+    from gap_rl.devices import DeviceError
+    from gap_rl.envs.registry import TaskSpecError
+    from gap_rl.envs.tasks import UnknownTaskError
+
+    return (FileNotFoundError, NotADirectoryError, DemoDataError, ConfigError, DeviceError, TaskSpecError,
+            UnknownTaskError)
+
+
+def reports_user_errors(prog: str, also: tuple[type[BaseException], ...] = ()):
+    """Decorates a command's ``main(argv) -> int``: a user's error becomes one line on stderr,
+    ``<prog>: error: <message>``, and exit status 2 (argparse's for a bad argument); any other
+    exception is a bug and keeps its traceback. ``also``: more types this command counts as
+    the user's."""
+
+    def decorate(main):
+        @functools.wraps(main)
+        def run(argv=None) -> int:
+            try:
+                return main(argv)
+            except Exception as err:  # noqa: BLE001 - re-raised unless it is the user's
+                if not isinstance(err, _user_errors() + tuple(also)):
+                    raise
+                message = err.args[0] if isinstance(err, KeyError) and err.args else err
+                print(f"{prog}: error: {message}", file=sys.stderr)
+                return 2
+
+        return run
+
+    return decorate

@@ -15,6 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from gap_rl.cli._common import reports_user_errors
 from gap_rl.data.collection import FRAME_SOURCES, collect
 
 __all__ = ["main"]
@@ -43,6 +44,7 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+@reports_user_errors("gap-collect")
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:

@@ -19,13 +19,14 @@ import json
 import sys
 from pathlib import Path
 
-from gap_rl.cli._common import add_device_arg
+from gap_rl.cli._common import add_device_arg, reports_user_errors
 from gap_rl.config import DataConfig, EvalConfig, PolicyConfig
 
 # the run config's defaults are this command's defaults
 EVAL, DATA, POLICY = EvalConfig(), DataConfig(), PolicyConfig()
 
 
+@reports_user_errors("gap-evaluate")
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="gap-evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -53,10 +54,13 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     from gap_rl.atomic import atomic_write_json
-    from gap_rl.envs import make_env
+    from gap_rl.envs import get_task, make_env
     from gap_rl.loops.evaluate import evaluate_policy
     from gap_rl.policy.io import frozen_backbone, image_size_for, load_policy
 
+    if args.num_envs < 1:
+        p.error(f"--num-envs must be >= 1, got {args.num_envs}")
+    get_task(args.task)  # an unknown name stops here, before the policy loads
     policy, meta = load_policy(args.policy)
     backbone = frozen_backbone(meta, args.weights)
     on_rollout = None
@@ -75,8 +79,6 @@ def main(argv=None) -> int:
                 frames.append(torch.cat(views, dim=1).numpy())
             save_video(Path(args.videos) / f"episode{i:03d}_{'success' if success else 'failure'}.mp4", frames)
 
-    if args.num_envs < 1:
-        p.error(f"--num-envs must be >= 1, got {args.num_envs}")
     # built with a seed: robosuite draws some of the scene (Lift's cube size) when it builds the
     # model, so envs built without one differ from each other (and from run to run)
     env_factory = functools.partial(make_env, args.task, image_size=image_size_for(meta, args.image_size),

@@ -15,7 +15,7 @@ import argparse
 import json
 import sys
 
-from gap_rl.cli._common import add_backbone_args, add_device_arg, backbone_config
+from gap_rl.cli._common import add_backbone_args, add_device_arg, backbone_config, reports_user_errors
 from gap_rl.config import AdapterConfig, ProxyConfig
 from gap_rl.objectives import GAP_TERMS
 
@@ -23,6 +23,7 @@ from gap_rl.objectives import GAP_TERMS
 PROXY, ADAPTER = ProxyConfig(), AdapterConfig()
 
 
+@reports_user_errors("gap-pretrain")
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="gap-pretrain", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -51,12 +52,14 @@ def main(argv=None) -> int:
 
     from torchrl.record.loggers.csv import CSVLogger
 
+    from gap_rl.data import dataset_info
     from gap_rl.devices import device_record, resolve_device
     from gap_rl.loops.datasets import (default_cache_dir, demos_with_features, mask_entities, select_entities,
                                        training_demos_record)
     from gap_rl.loops.pretrain import pretrain_gap
     from gap_rl.models.backbones.factory import backbone_from_config, backbone_meta
 
+    dataset_info(args.data)  # a missing or malformed file stops here, before the backbone loads
     device = resolve_device(args.device)
     bb_cfg = backbone_config(args)
     backbone = backbone_from_config(bb_cfg, device=device)

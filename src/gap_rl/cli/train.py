@@ -16,7 +16,7 @@ import argparse
 import json
 import sys
 
-from gap_rl.cli._common import add_backbone_args, add_device_arg, backbone_config
+from gap_rl.cli._common import add_backbone_args, add_device_arg, backbone_config, reports_user_errors
 from gap_rl.config import AdapterConfig, PolicyConfig, TrainConfig
 from gap_rl.methods import INIT_FROM_PRETRAINED, METHODS
 
@@ -24,6 +24,7 @@ from gap_rl.methods import INIT_FROM_PRETRAINED, METHODS
 TRAIN, ADAPTER, POLICY = TrainConfig(), AdapterConfig(), PolicyConfig()
 
 
+@reports_user_errors("gap-train")
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="gap-train", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -56,6 +57,7 @@ def main(argv=None) -> int:
     from gap_rl.data import dataset_info
     from gap_rl.policy.io import policy_meta, save_policy
 
+    data_info = dataset_info(args.data)  # a missing or malformed file stops here, before any model loads
     device = resolve_device(args.device)
     pretrained, adapter_cfg = None, {"num_keypoints": args.num_keypoints, "hidden_channels": args.hidden}
     bb_cfg = backbone_config(args)
@@ -85,7 +87,7 @@ def main(argv=None) -> int:
     trained = summary["ema_policy"]
     save_policy(f"{args.out}/policy", trained, policy_meta(
         args.method, CAMERAS, channels, episodes, adapter_cfg, policy_cfg, backbone_meta(bb_cfg, reference),
-        num_demos=args.num_demos, seed=args.seed, data=str(args.data), image_size=dataset_info(args.data)["image_size"]))
+        num_demos=args.num_demos, seed=args.seed, data=str(args.data), image_size=data_info["image_size"]))
     print(json.dumps({"policy": f"{args.out}/policy", "params": trainable_parameters(policy),
                       "backbone_pretrained": reference.provenance["pretrained"],
                       "last": summary["fit"]["last"], **device_record(device, bb_cfg.get("autocast"))}, indent=1))

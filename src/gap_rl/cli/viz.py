@@ -20,7 +20,7 @@ from pathlib import Path
 
 import torch
 
-from gap_rl.cli._common import add_device_arg
+from gap_rl.cli._common import add_device_arg, reports_user_errors
 
 RANDOM_BANNER = "!" * 78
 
@@ -272,11 +272,8 @@ def cmd_metrics(args) -> int:
 COMMANDS = {"demo": cmd_demo, "frame": cmd_frame, "video": cmd_video, "env": cmd_env, "metrics": cmd_metrics}
 
 
+# a frame or demo index out of range, a camera or entity the file does not hold
+@reports_user_errors("gap-viz", also=(KeyError, ValueError, IndexError, TypeError))
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        return COMMANDS[args.command](args)
-    except (FileNotFoundError, KeyError, ValueError, IndexError, TypeError) as err:
-        message = err.args[0] if isinstance(err, KeyError) and err.args else err
-        print(f"error: {message}", file=sys.stderr)
-        return 2
+    return COMMANDS[args.command](args)

@@ -34,12 +34,15 @@ DEMO_PREFIX = "demo_"
 
 
 def open_h5(path, mode: str) -> h5py.File:
-    """``h5py.File(path, mode)`` with the errors named: a lock held by a writer in another
-    process is :class:`DemoFileBusyError`, anything else unreadable :class:`DemoDataError`."""
+    """``h5py.File(path, mode)`` with the errors named: a file to read that is not there is
+    ``FileNotFoundError``, a lock held by a writer in another process :class:`DemoFileBusyError`,
+    anything else unreadable :class:`DemoDataError`."""
     try:
         return h5py.File(path, mode)
-    except FileNotFoundError:
-        raise
+    except FileNotFoundError as err:
+        if mode == "r":
+            raise FileNotFoundError(f"{path}: no such demo file") from None
+        raise FileNotFoundError(f"{path}: cannot create it with mode {mode!r}: {err}") from err
     except OSError as err:  # truncated, not HDF5, locked...
         if "unable to lock file" in str(err) or getattr(err, "errno", None) in (11, 35):
             raise DemoFileBusyError(

@@ -162,10 +162,10 @@ def collect(
     if task_spec is None:
         injected = env_factory is not None and expert_factory is not None and episode_runner is not None
         try:
-            from gap_rl.envs import TASKS
+            from gap_rl.envs import UnknownTaskError, get_task
 
-            task_spec = TASKS[task]
-        except (ImportError, KeyError):
+            task_spec = get_task(task)
+        except (ImportError, UnknownTaskError):
             if not injected:
                 raise
             task_spec = None

@@ -277,8 +277,6 @@ def read_demos(
     """
     camera_map = dict(DEFAULT_CAMERA_MAP if camera_map is None else camera_map)
     path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: no such demo file")
     with open_h5(path, "r") as f:
         names = _complete_demo_names(f, path, filter_key)
         chosen = select_names(names, num_demos, select, seed, path)

@@ -28,7 +28,7 @@ from .registry import (  # noqa: E402
     task_spec,
     unregister_task,
 )
-from .tasks import SHIPPED_TASKS, TASKS, TaskSpec  # noqa: E402
+from .tasks import SHIPPED_TASKS, TASKS, TaskSpec, UnknownTaskError, get_task  # noqa: E402
 
 __all__ = [
     "SHIPPED_TASKS",
@@ -37,6 +37,8 @@ __all__ = [
     "SimTaskEnv",
     "TaskSpec",
     "TaskSpecError",
+    "UnknownTaskError",
+    "get_task",
     "make_env",
     "make_expert",
     "register_expert",
@@ -66,9 +68,7 @@ def make_env(
     ``robot_uids`` (default: the mesh-less wrist-camera Panda), ``render_backend`` and
     any ``gym.make`` argument.
     """
-    if task not in TASKS:
-        raise ValueError(f"unknown task {task!r}; known tasks: {sorted(TASKS)}")
-    spec = TASKS[task]
+    spec = get_task(task)
     steps = int(max_episode_steps or spec.max_episode_steps)
     if spec.simulator == "robosuite":
         from .robosuite_env import RobosuiteBackend

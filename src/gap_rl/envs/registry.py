@@ -28,7 +28,7 @@ import re
 from types import MappingProxyType
 from typing import Any, Callable, Mapping
 
-from .tasks import _REGISTRY, PROPRIO_LAYOUTS, SHIPPED_TASKS, SIMULATORS, TASKS, TaskSpec
+from .tasks import _REGISTRY, PROPRIO_LAYOUTS, SHIPPED_TASKS, SIMULATORS, TASKS, TaskSpec, get_task
 
 __all__ = [
     "TaskSpecError",
@@ -275,14 +275,12 @@ def register_expert(task: str, expert: ExpertFactory, *, overwrite: bool = False
 def make_expert(task: str, env):
     """The scripted expert of ``task`` acting in ``env``: the registered one, else the
     shipped one for the task's simulator id (:func:`gap_rl.envs.experts.make_expert`)."""
-    if task not in TASKS:
-        raise ValueError(f"unknown task {task!r}; known tasks: {sorted(TASKS)}")
+    spec = get_task(task)
     factory = _EXPERTS.get(task)
     if factory is not None:
         return factory(env)
     from .experts import make_expert as shipped_expert
 
-    spec = TASKS[task]
     try:
         return shipped_expert(task, env)
     except KeyError as err:

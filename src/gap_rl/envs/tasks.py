@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Mapping
 
-__all__ = ["PROPRIO_LAYOUTS", "SHIPPED_TASKS", "SIMULATORS", "TASKS", "TaskSpec"]
+__all__ = ["PROPRIO_LAYOUTS", "SHIPPED_TASKS", "SIMULATORS", "TASKS", "TaskSpec", "UnknownTaskError", "get_task"]
 
 #: simulators :func:`gap_rl.envs.make_env` has a backend for.
 SIMULATORS = ("robosuite", "maniskill")
@@ -156,3 +156,15 @@ _REGISTRY: dict[str, TaskSpec] = dict(SHIPPED_TASKS)
 #: every task :func:`gap_rl.envs.make_env` can build: a read-only view that follows the
 #: registry, so tasks registered later appear in it (and in ``from ... import TASKS``).
 TASKS: Mapping[str, TaskSpec] = MappingProxyType(_REGISTRY)
+
+
+class UnknownTaskError(ValueError):
+    """A task name that is neither shipped nor registered."""
+
+
+def get_task(name: str) -> TaskSpec:
+    """The spec of task ``name`` (shipped or registered), or an error listing the known names."""
+    try:
+        return _REGISTRY[name]
+    except (KeyError, TypeError):
+        raise UnknownTaskError(f"unknown task {name!r}; known tasks: {sorted(_REGISTRY)}") from None

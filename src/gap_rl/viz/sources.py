@@ -157,11 +157,9 @@ def clip_from_env(
     ``env``: an already built env (then ``task`` only names it). The simulator is
     imported only here.
     """
-    from gap_rl.envs import TASKS, make_env
+    from gap_rl.envs import get_task, make_env
 
-    if task not in TASKS:
-        raise ValueError(f"unknown task {task!r}; known tasks: {sorted(TASKS)}")
-    spec = TASKS[task]
+    spec = get_task(task)
     own = env is None
     if own:
         env = make_env(task, image_size=image_size, masks=True, seed=seed)
@@ -190,8 +188,6 @@ def clip_from_demo(
     from gap_rl.data import dataset_info, list_demos
 
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such demo file")
     names = list_demos(path)
     if not 0 <= demo < len(names):
         raise IndexError(f"{path}: demo index {demo} out of range; the file has {len(names)} complete demos")

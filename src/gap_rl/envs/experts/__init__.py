@@ -29,11 +29,9 @@ _ROBOSUITE_EXPERTS = {
 
 def make_expert(task: str, env) -> Expert:
     """Scripted expert for ``task`` acting in ``env`` (an env from :func:`make_env`)."""
-    from gap_rl.envs import TASKS
+    from gap_rl.envs import get_task
 
-    if task not in TASKS:
-        raise ValueError(f"unknown task {task!r}; known tasks: {sorted(TASKS)}")
-    spec = TASKS[task]
+    spec = get_task(task)
     if spec.simulator == "robosuite":
         return _ROBOSUITE_EXPERTS[spec.sim_id](env)
     return ManiSkillMotionPlanningExpert(env)
