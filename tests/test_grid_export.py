@@ -112,3 +112,13 @@ def test_the_command_exports_a_grids_selected_runs(tmp_path, capsys):
     assert rc == 0
     assert [p.name for p in (tmp_path / "docs").iterdir()] == [gap.id]
     assert "1 run(s) exported" in capsys.readouterr().out
+
+
+def test_the_command_names_a_grid_that_has_not_run(tmp_path, capsys):
+    grid_file = tmp_path / "g.yaml"
+    grid_file.write_text(json.dumps({"name": "g", "base": _cfg("gap"), "axes": {"method": ["gap"]}}))
+    rc = export_runs_main(["--grid", str(grid_file), "--to", str(tmp_path / "docs"),
+                           "--results-root", str(tmp_path / "results")])
+    assert rc == 2
+    assert f"grid g: no results folder {tmp_path / 'results' / 'g'}" in capsys.readouterr().err
+    assert not (tmp_path / "docs").exists()

@@ -146,6 +146,7 @@ def test_the_report_pools_added_episodes_into_rates_intervals_and_differences(tm
 
 
 def test_cli_refuses_a_total_below_one(tmp_path, capsys):
+    (tmp_path / "smoke").mkdir()
     assert more_episodes_main(["--grid", "smoke", "--total", "0", "--results-root", str(tmp_path),
                                "--no-progress", "--no-report"]) == 2
     assert "--total: expected a positive episode count, got 0" in capsys.readouterr().err
@@ -171,3 +172,10 @@ def test_evaluate_more_episodes_continues_after_the_last_evaluated_seed(tmp_path
         experiment.evaluate_more_episodes(_cfg("ss"), tmp_path / "no-such-run", 3)
     with pytest.raises(ValueError, match="expected a positive count, got 0"):
         experiment.evaluate_more_episodes(run.config, tmp_path / run.id, 0)
+
+
+def test_cli_names_a_grid_that_has_not_run_and_writes_no_report(tmp_path, capsys):
+    assert more_episodes_main(["--grid", "smoke", "--total", "3", "--results-root", str(tmp_path),
+                               "--no-progress"]) == 2
+    assert f"grid smoke: no results folder {tmp_path / 'smoke'}; run the grid first" in capsys.readouterr().err
+    assert not (tmp_path / "smoke").exists()

@@ -76,6 +76,15 @@ def _selected_runs(grid_name: str, only: list[str], device: str | None = None) -
     return grid, runs
 
 
+def _existing_results_dir(results_root: Path, grid) -> Path:
+    """``<results-root>/<grid name>/`` of a grid that has run; for commands that read its runs."""
+    folder = results_root / grid.name
+    if not folder.is_dir():
+        raise GridError(f"grid {grid.name}: no results folder {folder}; run the grid first "
+                        f"(bench/run.py --grid {grid.name} --results-root {results_root})")
+    return folder
+
+
 def run_main(argv: list[str] | None = None) -> int:
     args = _run_parser().parse_args(argv)
     if args.no_progress:
@@ -190,10 +199,10 @@ def more_episodes_main(argv: list[str] | None = None) -> int:
         _silence_progress_bars()
     try:
         grid, runs = _selected_runs(args.grid, args.only, args.device)
+        results_dir = _existing_results_dir(args.results_root, grid)
     except (GridError, DeviceError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    results_dir = args.results_root / grid.name
 
     from gap_rl.grid.episodes import EpisodeError
     from gap_rl.grid.launchers import make_launcher
@@ -232,12 +241,13 @@ def export_runs_main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     try:
         grid, runs = _selected_runs(args.grid, args.only)
+        results_dir = _existing_results_dir(args.results_root, grid)
     except GridError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     from gap_rl.grid.export import export_runs
 
-    summary = export_runs(runs, args.results_root / grid.name, args.to)
+    summary = export_runs(runs, results_dir, args.to)
     for rid in summary.unfinished:
         print(f"  not finished, skipped: {rid}")
     for d in summary.exported:
