@@ -820,6 +820,20 @@ def test_square_scenes_is_square_5seeds_with_gap_anchored_on_square_reset_scenes
         assert {**cfg, "proxy": lift["proxy"]} == lift
 
 
+def test_default_scenes_is_the_default_grid_with_gap_anchored_on_can_reset_scenes():
+    reference = {r.id: r.config for r in load_grid("default").runs}
+    grid = load_grid("default_scenes")
+    assert grid.name == "default"  # one results folder: the default grid's runs are reused
+    assert {r.id: r.config for r in grid.runs if r.id in reference} == reference
+    new = [r.config for r in grid.runs if r.id not in reference]
+    assert [c["seed"] for c in new] == [0, 1, 2]
+    for cfg in new:
+        lift = next(c for c in reference.values() if (c["method"], c["seed"]) == ("gap", cfg["seed"]))
+        assert cfg["proxy"] == {**lift["proxy"], "task": "can", "entities": ["can"], "frames": "resets",
+                                "num_demos": 2000}
+        assert {**cfg, "proxy": lift["proxy"]} == lift
+
+
 def test_square_scenes_cover_is_square_scenes_with_the_cover_term_added():
     reference = {r.id: r.config for r in load_grid("square_scenes").runs}
     grid = load_grid("square_scenes_cover")
