@@ -13,6 +13,7 @@ from gap_rl.envs import (
     TASKS,
     TaskSpec,
     TaskSpecError,
+    UnknownTaskError,
     make_env,
     make_expert,
     register_expert,
@@ -184,7 +185,7 @@ def test_registered_expert_is_used_by_make_expert_and_collect(registry, tmp_path
         register_expert("lift", expert)
     register_expert("lift", lambda env: "better", overwrite=True)
     assert make_expert("lift", None) == "better"
-    with pytest.raises(ValueError, match="unknown task 'nope'"):
+    with pytest.raises(UnknownTaskError, match="register_expert .*: unknown task 'nope'; known tasks"):
         register_expert("nope", expert)
     with pytest.raises(TypeError, match="callable"):
         register_task(variant("lift_bad_expert"), expert="LiftExpert")
@@ -228,7 +229,7 @@ def test_registered_variant_builds_passes_specs_and_has_masks(registry):
 
 
 def test_get_task_returns_a_registered_spec_and_names_the_known_ones_for_an_unknown_name():
-    from gap_rl.envs import TASKS, UnknownTaskError, get_task, make_env
+    from gap_rl.envs import get_task
 
     assert get_task("lift") is TASKS["lift"]
     with pytest.raises(UnknownTaskError, match=r"unknown task 'lfit'; known tasks: \[.*'lift'"):
@@ -237,3 +238,15 @@ def test_get_task_returns_a_registered_spec_and_names_the_known_ones_for_an_unkn
         make_env("lfit")
     with pytest.raises(UnknownTaskError, match="unknown task 'lfit'"):
         make_expert("lfit", None)
+
+
+@pytest.mark.parametrize("key, override", [
+    ("task", {"task": "cann"}),
+    ("proxy.task", {"proxy": {"task": "cann"}}),
+])
+def test_grid_validation_names_the_config_key_and_the_known_tasks_for_an_unknown_task(key, override):
+    from gap_rl.experiment import validate_run
+
+    cfg = {"method": "gap", "backbone": "resnet18", "weights": None, **override}
+    with pytest.raises(UnknownTaskError, match=rf"run config '{key}': unknown task 'cann'; known tasks: \[.*'can'"):
+        validate_run(cfg)

@@ -62,12 +62,11 @@ def _backbone_cfg(cfg: dict) -> dict:
 
 def validate_run(cfg: dict) -> None:
     """Raise ``ValueError`` naming the offending key before anything runs."""
-    from gap_rl.envs import TASKS
+    from gap_rl.envs import get_task
     from gap_rl.models.backbones import BACKBONES
 
     cfg = with_defaults(cfg)  # unknown keys, types and ranges (gap_rl.config)
-    if cfg["task"] not in TASKS:
-        raise ValueError(f"run config 'task': unknown task {cfg['task']!r}; known: {sorted(TASKS)}")
+    get_task(cfg["task"], asked_by="run config 'task'")
     if cfg["method"] not in METHODS:
         raise ValueError(f"run config 'method': unknown method {cfg['method']!r}; known: {list(METHODS)}")
     if cfg["backbone"] not in BACKBONES:
@@ -78,9 +77,7 @@ def validate_run(cfg: dict) -> None:
     method = METHODS[cfg["method"]]
     if method.reads_proxy:
         proxy = cfg["proxy"]
-        if proxy["task"] not in TASKS:
-            raise ValueError(f"run config 'proxy.task': unknown task {proxy['task']!r}")
-        names = TASKS[proxy["task"]].entities
+        names = get_task(proxy["task"], asked_by="run config 'proxy.task'").entities
         chosen = proxy.get("entities") or names
         unknown = [e for e in chosen if e not in names]
         if unknown:

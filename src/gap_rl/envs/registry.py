@@ -263,8 +263,7 @@ def unregister_task(name: str) -> None:
 
 def register_expert(task: str, expert: ExpertFactory, *, overwrite: bool = False) -> None:
     """Give ``task`` (shipped or registered) the scripted expert ``expert`` (``env -> expert``)."""
-    if task not in TASKS:
-        raise ValueError(f"register_expert: unknown task {task!r}; register it first (known: {sorted(TASKS)})")
+    get_task(task, asked_by="register_expert (register the task first)")
     if not callable(expert):
         raise TypeError(f"register_expert({task!r}): expert must be callable (env -> expert), got {expert!r}")
     if task in _EXPERTS and not overwrite:

@@ -162,9 +162,14 @@ class UnknownTaskError(ValueError):
     """A task name that is neither shipped nor registered."""
 
 
-def get_task(name: str) -> TaskSpec:
-    """The spec of task ``name`` (shipped or registered), or an error listing the known names."""
+def get_task(name: str, *, asked_by: str | None = None) -> TaskSpec:
+    """The spec of task ``name`` (shipped or registered), or an error listing the known names.
+
+    ``asked_by`` (a config key or a function name) prefixes the error, so the user sees where
+    the unknown name came from.
+    """
     try:
         return _REGISTRY[name]
     except (KeyError, TypeError):
-        raise UnknownTaskError(f"unknown task {name!r}; known tasks: {sorted(_REGISTRY)}") from None
+        where = f"{asked_by}: " if asked_by else ""
+        raise UnknownTaskError(f"{where}unknown task {name!r}; known tasks: {sorted(_REGISTRY)}") from None
