@@ -821,12 +821,12 @@ def test_square_scenes_is_square_5seeds_with_gap_anchored_on_square_reset_scenes
 
 
 def test_default_scenes_is_the_default_grid_with_gap_anchored_on_can_reset_scenes():
-    reference = {r.id: r.config for r in load_grid("default").runs}
+    reference = {r.id: r.config for r in load_grid("default_8seeds").runs if r.config["seed"] <= 4}
     grid = load_grid("default_scenes")
-    assert grid.name == "default"  # one results folder: the default grid's runs are reused
+    assert grid.name == "default"  # one results folder: the default grids' runs are reused
     assert {r.id: r.config for r in grid.runs if r.id in reference} == reference
     new = [r.config for r in grid.runs if r.id not in reference]
-    assert [c["seed"] for c in new] == [0, 1, 2]
+    assert [c["seed"] for c in new] == [0, 1, 2, 3, 4]
     for cfg in new:
         lift = next(c for c in reference.values() if (c["method"], c["seed"]) == ("gap", cfg["seed"]))
         assert cfg["proxy"] == {**lift["proxy"], "task": "can", "entities": ["can"], "frames": "resets",

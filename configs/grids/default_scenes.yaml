@@ -8,15 +8,16 @@ description: >
   and the placement probe finds that the Lift adapter, kept frozen, reads the can's x/y
   no better than a guess-level 4.2 cm from 30 scenes (from scratch 1.5 cm;
   docs/results/default/probe/). The question: does an adapter anchored on the can itself
-  give GAP a lead on Can? The Lift-GAP and SS runs are the default grid's (the same run
-  ids and held-out episodes: listed so that the report holds all three arms). Settings
+  give GAP a lead on Can? The Lift-GAP and SS runs are the default grid's and, for seeds
+  3-4, default_8seeds' (the same run ids and held-out episodes: listed so that the report
+  holds all three arms). Settings
   otherwise the default grid's (ImageNet EfficientNet-Lite0 frozen, 30 demos, the first
   2,000 steps of the 16,000-step schedule, 30 held-out episodes).
 extends: [default]
 axes:
   task: [can]
   num_demos: [30]
-  seed: [0, 1, 2]
+  seed: [0, 1, 2, 3, 4]  # seeds 3-4's Lift-GAP and SS runs are default_8seeds'
   _arm:
     - {method: gap, proxy: {task: can, entities: [can], frames: resets, num_demos: 2000}}
     - {method: gap}  # the default grid's Lift-anchored GAP
