@@ -495,7 +495,7 @@ def test_ray_launcher_local_instance(tmp_path):
 # ---------------------------------------------------------------- the shipped grids
 
 
-SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "default_afa_narrow": 20, "curve": 2, "square_curve": 2, "square_5seeds": 10, "smoke": 2,
+SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "default_afa_narrow": 20, "curve": 2, "square_curve": 2, "square_5seeds": 10, "tool_hang_curve": 2, "smoke": 2,
            "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "stack_cube_ee_scenes_place_sphere": 6, "stack_cube_ee_scenes_50demos": 20, "stack_cube_ee_scenes_loss": 15, "stack_cube_ee_scenes_dmin": 6, "stack_cube_ee_scenes_afa": 15, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
@@ -561,13 +561,14 @@ def test_default_afa_narrow_adds_a_32_wide_afa_to_default_afas_runs():
         assert {**c, "adapter": wide[c["seed"]]["adapter"]} == wide[c["seed"]]
 
 
-def test_square_curve_is_the_can_curve_on_square():
+@pytest.mark.parametrize("grid_name, task", [("square_curve", "square"), ("tool_hang_curve", "tool_hang")])
+def test_task_curve_is_the_can_curve_on_another_task(grid_name, task):
     can = {r.config["method"]: r.config for r in load_grid("curve").runs}
-    square = load_grid("square_curve")
-    assert square.name == "square_curve"  # its own results folder
-    assert sorted(r.config["method"] for r in square.runs) == sorted(can)
-    for r in square.runs:
-        assert r.config["task"] == "square"
+    other = load_grid(grid_name)
+    assert other.name == grid_name  # its own results folder
+    assert sorted(r.config["method"] for r in other.runs) == sorted(can)
+    for r in other.runs:
+        assert r.config["task"] == task
         assert {**r.config, "task": "can"} == can[r.config["method"]]
 
 
