@@ -8,7 +8,7 @@ description: >
   Lift. The question, as square_curve's: which budget a Tool Hang comparison needs on a
   2-core CPU, before any seeds are spent on it. Everything else is the default grid's
   (Lite0 pretrained and frozen, 84 px frames; robomimic's Tool Hang images are 240 px,
-  and the tool is a few pixels wide at 84).
+  and the frame's post and the wrench's hole are a few pixels wide at 84).
 extends: [curve]
 axes:
   task: [tool_hang]
