@@ -7,8 +7,8 @@
 masks, stepping the scripted expert's actions (expert planning time excluded).
 `success`: scripted-expert success over seeds 0..N-1 (images do not influence the
 experts, so a small --image-size only saves rendering time). Success is the env's own
-check. Experts that report ``milestones`` (e.g. tool_hang: frame grasped / upright /
-inserted, tool grasped / hung) also get a table of how many episodes reached each one.
+check. Tasks with stages (``gap_rl.envs.stages``; e.g. tool_hang: frame grasped /
+upright / inserted, tool grasped / hung) also get a table of how many episodes reached each one.
 """
 
 import argparse
@@ -49,7 +49,7 @@ def speed(task, image_size, masks, steps):
 
 
 def phase_table(task, reached, wins):
-    """Markdown table: episodes that reached each expert milestone, then env success."""
+    """Markdown table: episodes that reached each of the task's stages, then env success."""
     n = len(wins)
     lines = [f"phases reached ({task}, {n} seeds):", "| phase | episodes | seeds that missed it |", "|---|---|---|"]
     for name in reached[0] if reached else ():
@@ -69,10 +69,9 @@ def success(task, seeds, image_size):
         wins.append(bool(ok))
         lengths.append(int(traj.shape[0]))
         line = dict(task=task, seed=s, success=ok, steps=lengths[-1])
-        milestones = getattr(expert, "milestones", None)
-        if milestones:
-            reached.append(dict(milestones))
-            line["reached"] = [k for k, v in milestones.items() if v]
+        if env.stage_names:
+            reached.append(dict(zip(env.stage_names, traj["next", "stages"][-1].tolist())))
+            line["reached"] = [k for k, v in reached[-1].items() if v]
         print(json.dumps(line), flush=True)
     env.close()
     ok_len = [n for n, w in zip(lengths, wins) if w]

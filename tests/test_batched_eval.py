@@ -4,6 +4,7 @@ import functools
 
 import pytest
 import torch
+from torchrl.data import Binary
 
 from gap_rl.config import EvalConfig
 from gap_rl.loops.evaluate import evaluate_policy
@@ -19,22 +20,31 @@ TINY = {"name": "resnet18", "input_size": 32, "stages": 1, "init_seed": 0}
 
 class ActionScoredEnv(TwoCameraEnv):
     """Succeeds (and ends) at the first step whose first two actions exceed a threshold drawn
-    from the seed at reset: the outcome depends on the seed and on the policy's noise."""
+    from the seed at reset: the outcome depends on the seed and on the policy's noise.
+    One stage, ``"half_way"``: both actions once over half the threshold (kept raised)."""
+
+    stage_names = ("half_way",)
 
     def __init__(self):
         super().__init__(size=32, success_after=10**9)  # (only for the success entry of the spec)
+        self.observation_spec["stages"] = Binary(n=1, shape=(1,), dtype=torch.bool)
 
     def _reset(self, tensordict=None):
         out = super()._reset(tensordict)
         self.threshold = 0.2 + 0.8 * float(torch.rand(1, generator=self.rng, device="cpu"))
+        self.half_way = False
+        out["stages"] = torch.tensor([False])
         return out
 
     def _step(self, tensordict):
         out = super()._step(tensordict)
-        success = bool(tensordict["action"][:2].min() > self.threshold)
+        worst = float(tensordict["action"][:2].min())
+        success = worst > self.threshold
+        self.half_way |= worst > self.threshold / 2
         for key in ("done", "terminated", "success"):
             out[key] = torch.tensor([success])
         out["reward"] = torch.tensor([float(success)])
+        out["stages"] = torch.tensor([self.half_way])
         return out
 
 
@@ -61,6 +71,13 @@ def test_two_envs_give_the_serial_episodes_and_success_list():
     assert batched["episode_success"] == serial["episode_success"]
     assert batched["episode_lengths"] == serial["episode_lengths"]
     assert (batched["num_envs"], serial["num_envs"]) == (2, 1)
+    # each episode's stages are its own (the last step's flags), batched or not
+    assert serial["stage_names"] == batched["stage_names"] == ["half_way"]
+    assert batched["episode_stages"] == serial["episode_stages"]
+    assert serial["stage_counts"] == {"half_way": sum(s[0] for s in serial["episode_stages"])}
+    assert all(s == [True] for s, ok in zip(serial["episode_stages"], serial["episode_success"]) if ok)
+    # graded: some failed episode got half way, or some did not (the flags are not all one value)
+    assert len({tuple(s) for s in serial["episode_stages"]}) == 2, serial["episode_stages"]
     for a, b in zip(serial_actions, batched_actions):  # equal up to batched-kernel rounding
         torch.testing.assert_close(a, b, atol=1e-5, rtol=0)
 
@@ -101,5 +118,7 @@ def test_robosuite_lift_in_two_envs_matches_the_serial_path():
     batched, batched_actions = _evaluate(factory, policy, backbone, num_envs=2, **cfg)
     assert batched["episode_success"] == serial["episode_success"]
     assert batched["episode_lengths"] == serial["episode_lengths"] == [8, 8]
+    assert serial["stage_names"] == ["cube_grasped"]
+    assert batched["episode_stages"] == serial["episode_stages"]
     for a, b in zip(serial_actions, batched_actions):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=0)

@@ -94,7 +94,7 @@ def test_tool_hang_thread_path_clears_the_hook():
 
 @pytest.mark.slow
 def test_tool_hang_expert_succeeds():
-    """Whole phase machine on one seed (~500 of 700 steps): every milestone, env success."""
+    """Whole phase machine on one seed (~500 of 700 steps): every stage, env success."""
     env = make_env("tool_hang", image_size=32, masks=False)
     try:
         expert = make_expert("tool_hang", env)
@@ -103,7 +103,7 @@ def test_tool_hang_expert_succeeds():
     finally:
         env.close()
     assert success
-    assert all(expert.milestones.values()), expert.milestones
+    assert traj["next", "stages"][-1].all(), dict(zip(env.stage_names, traj["next", "stages"][-1].tolist()))
     assert traj.shape[0] < env.max_episode_steps
     assert traj["action"].abs().max() <= 1.0
     phases = [name for name, _ in expert.phase_log]

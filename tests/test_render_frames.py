@@ -24,7 +24,7 @@ class CountingBackend(Backend):
     rendered, as a real backend gives); records each step's render flag."""
 
     def __init__(self, size=32):
-        self.spec = TASKS["lift"]
+        self.spec = dataclasses.replace(TASKS["lift"], sim_id="CountingScene")  # a scene without stages
         self.camera_names = CAMS
         self.size = size
         self.t, self.renders = 0, []

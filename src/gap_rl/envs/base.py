@@ -16,6 +16,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from .stages import StageTracker, stages_for
 from .tasks import PROPRIO_LAYOUTS, TaskSpec
 
 __all__ = ["Frame", "SimTaskEnv", "GarbageFrameError", "proprio_vector"]
@@ -90,6 +91,11 @@ class Backend:
     def state_dim(self) -> int:  # pragma: no cover
         raise NotImplementedError
 
+    def stage_source(self):  # pragma: no cover - interface
+        """What the task's stage checks read now (:mod:`gap_rl.envs.stages`): robosuite's
+        task env, or ManiSkill's last ``evaluate()`` dict."""
+        raise NotImplementedError
+
     def action_dim(self) -> int | None:
         """Size of the simulator's action vector, when the backend can tell (checked
         against ``TaskSpec.action_dim``)."""
@@ -130,7 +136,9 @@ class SimTaskEnv(EnvBase):
 
     Keys: ``(cam, "pixels")`` uint8 [H,W,3]; ``(cam, "masks")`` bool [M,H,W] when
     ``masks=True``; ``"observation"`` float32 [D]; ``"state"`` float64 [S];
-    ``"success"`` bool [1]; ``"reward"``; ``done`` / ``terminated`` / ``truncated``.
+    ``"success"`` bool [1]; ``"stages"`` bool [S] for a task with stages (each raised
+    from the first step its stage held, see :mod:`gap_rl.envs.stages` and
+    :attr:`stage_names`); ``"reward"``; ``done`` / ``terminated`` / ``truncated``.
 
     ``terminated`` is raised at the first successful step when
     ``terminate_on_success`` (the default; robomimic / ManiSkill "success once"
@@ -173,6 +181,7 @@ class SimTaskEnv(EnvBase):
                 f"action has {sim_actions} entries; set action_dim={sim_actions} in the spec"
             )
         self._entity_ids = {c: backend.entity_ids(c) for c in self.camera_names} if masks else {}
+        self._stages = StageTracker(stages_for(self.task))
         self._make_specs()
 
     # ------------------------------------------------------------------ specs
@@ -188,6 +197,8 @@ class SimTaskEnv(EnvBase):
         obs["observation"] = Unbounded((self.task.proprio_dim,), dtype=torch.float32, device=self.device)
         obs["state"] = Unbounded((self.backend.state_dim(),), dtype=torch.float64, device=self.device)
         obs["success"] = Categorical(2, shape=(1,), dtype=torch.bool, device=self.device)
+        if self.stage_names:
+            obs["stages"] = Categorical(2, shape=(len(self.stage_names),), dtype=torch.bool, device=self.device)
         self.observation_spec = Composite(obs, device=self.device)
         self.action_spec = Bounded(-1.0, 1.0, shape=(self.task.action_dim,), dtype=torch.float32, device=self.device)
         self.reward_spec = Unbounded((1,), dtype=torch.float32, device=self.device)
@@ -212,6 +223,12 @@ class SimTaskEnv(EnvBase):
         td["observation"] = torch.as_tensor(frame.proprio, dtype=torch.float32)
         td["state"] = torch.as_tensor(frame.state, dtype=torch.float64)
         td["success"] = torch.tensor([bool(frame.success)])
+        return td
+
+    def _with_stages(self, td: TensorDict) -> TensorDict:
+        """``td`` with ``"stages"`` after checking the stages on the simulator's state now."""
+        if self.stage_names:
+            td["stages"] = torch.from_numpy(self._stages.update(self.backend.stage_source()))
         return td
 
     # ------------------------------------------------------------ frame check
@@ -263,7 +280,8 @@ class SimTaskEnv(EnvBase):
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         frame = self._checked_reset()
         self._elapsed = 0
-        td = self._frame_to_td(frame)
+        self._stages.reset()
+        td = self._with_stages(self._frame_to_td(frame))
         false = torch.zeros(1, dtype=torch.bool)
         td["done"], td["terminated"], td["truncated"] = false, false.clone(), false.clone()
         return td
@@ -274,7 +292,7 @@ class SimTaskEnv(EnvBase):
         self._elapsed += 1
         render = self.render_frames is None or bool(self.render_frames(self._elapsed))
         frame, reward = self.backend.step(action, render=render)
-        td = self._frame_to_td(frame)
+        td = self._with_stages(self._frame_to_td(frame))
         terminated = bool(frame.success) and self.terminate_on_success
         truncated = self._elapsed >= self.max_episode_steps and not terminated
         td["reward"] = torch.tensor([float(reward)], dtype=torch.float32)
@@ -299,6 +317,16 @@ class SimTaskEnv(EnvBase):
     @property
     def elapsed_steps(self) -> int:
         return self._elapsed
+
+    @property
+    def stage_names(self) -> tuple[str, ...]:
+        """Names of the ``"stages"`` flags, in order; ``()`` for a task without stages."""
+        return self._stages.names
+
+    @property
+    def stages_reached(self) -> dict[str, bool]:
+        """Which stages this episode has reached so far (a copy)."""
+        return dict(self._stages.reached)
 
     def close(self, *, raise_if_closed: bool = True):
         try:

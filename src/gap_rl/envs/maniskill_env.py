@@ -186,6 +186,7 @@ class ManiSkillBackend(Backend):
         self.action_high = np.asarray(space.high, dtype=np.float64)
         self._pending_seed = seed
         self._blank = None  # zero images (and masks) shaped like a rendered frame
+        self._info: dict = {}  # the last evaluate() dict (the stage checks read it)
 
     # ------------------------------------------------------------- actions
     def to_sim_action(self, action: np.ndarray) -> np.ndarray:
@@ -287,7 +288,11 @@ class ManiSkillBackend(Backend):
         return Frame(images, seg, proprio, state, bool(torch.as_tensor(success).reshape(-1)[0]))
 
     def _success_now(self):
-        return self.env.evaluate().get("success", torch.zeros(1, dtype=torch.bool))
+        self._info = self.env.evaluate()
+        return self._info.get("success", torch.zeros(1, dtype=torch.bool))
+
+    def stage_source(self) -> dict:
+        return self._info
 
     def reset(self) -> Frame:
         _patch_table_scene_init(self.env) if self.robot_uid != _STOCK_UID else None
@@ -315,6 +320,7 @@ class ManiSkillBackend(Backend):
                 obs, reward, _, _, info = self.env.step(raw)
             finally:
                 self.env._obs_mode = visual_mode
+        self._info = info  # the step's evaluate() dict
         return self._frame(obs, info["success"]), float(torch.as_tensor(reward).reshape(-1)[0])
 
     def close(self) -> None:

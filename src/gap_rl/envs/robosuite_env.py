@@ -242,6 +242,9 @@ class RobosuiteBackend(Backend):
     def action_dim(self) -> int:
         return int(self.env.action_dim)
 
+    def stage_source(self):
+        return self.env
+
     # ------------------------------------------------------------------ sim
     def seed(self, seed: int) -> None:
         # re-seed in place: placement samplers and robot init hold this generator

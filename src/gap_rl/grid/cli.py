@@ -1,4 +1,5 @@
-"""Command lines behind bench/run.py, bench/report.py, bench/more_episodes.py and bench/export_runs.py."""
+"""Command lines behind bench/run.py, bench/report.py, bench/more_episodes.py, bench/stage_eval.py and
+bench/export_runs.py."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from gap_rl.grid.api import ApiUnavailable, load_api, real_api_available
 from gap_rl.devices import DeviceError, check_device_name
 from gap_rl.grid.spec import GridError, filter_runs, keys_no_run_sets, load_grid, parse_filters, with_where
 
-__all__ = ["run_main", "report_main", "more_episodes_main", "export_runs_main"]
+__all__ = ["run_main", "report_main", "more_episodes_main", "stage_eval_main", "export_runs_main"]
 
 
 def _add_selection_args(p: argparse.ArgumentParser) -> None:
@@ -228,6 +229,59 @@ def more_episodes_main(argv: list[str] | None = None) -> int:
         make_report(results_dir)
         print(f"report: {results_dir / 'report' / 'report.md'}")
     return 1 if failed else 0
+
+
+def stage_eval_main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="bench/stage_eval.py",
+        description="Add the task's stages to the evaluation records of a grid's finished runs that were "
+                    "evaluated before the env reported them: each record is evaluated again on its own seeds "
+                    "with the run's settings, and gains the stages only if every episode's success and length "
+                    "come out as recorded (gap_rl.grid.stage_records). Resumable; then report.")
+    _add_selection_args(p)
+    p.add_argument("--workers", type=int, default=None, help="evaluations at once, each in its own process")
+    p.add_argument("--device", default="cpu", help="evaluate on this device ('auto', 'cpu', 'cuda', 'cuda:N')")
+    p.add_argument("--no-report", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars, the evaluations' included")
+    args = p.parse_args(argv)
+    if args.no_progress:
+        _silence_progress_bars()
+    try:
+        grid, runs = _selected_runs(args.grid, args.only)
+        results_dir = _existing_results_dir(args.results_root, grid)
+        device = check_device_name(args.device)
+    except (GridError, DeviceError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+    from gap_rl.grid.launchers import make_launcher, run_all
+    from gap_rl.grid.runner import run_status
+    from gap_rl.grid.stage_records import add_stages, evaluations_without_stages
+
+    calls = []
+    for run in runs:
+        if run_status(run, results_dir) != "done":
+            print(f"  not finished, skipped: {run.id}")
+            continue
+        calls += [(run.id, (run.config, str(record), str(policy), device))
+                  for record, policy in evaluations_without_stages(results_dir / run.id)]
+    print(f"grid {grid.name}: {len(calls)} evaluation record(s) to give stages")
+    done = run_all(calls, add_stages, make_launcher("local", workers=args.workers), desc="stages",
+                   progress=not args.no_progress)
+    for run_id, r in done:
+        if r["status"] == "ok":
+            detail = f"stages reached {r['stage_counts']}"
+        elif r["status"] == "mismatch":
+            detail = f"MISMATCH in {r['differs_in']}: the record is kept, the rerun is {r['rerun']}"
+        else:
+            detail = f"FAILED {r.get('error', '')[:500]}"
+        print(f"  {run_id} {Path(r['record']).name}: {detail}")
+    if not args.no_report:
+        from gap_rl.grid.report import make_report
+
+        make_report(results_dir)
+        print(f"report: {results_dir / 'report' / 'report.md'}")
+    return 0 if all(r["status"] == "ok" for _, r in done) else 1
 
 
 def export_runs_main(argv: list[str] | None = None) -> int:

@@ -16,7 +16,7 @@ import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor
 from concurrent.futures import wait as futures_wait
 
-__all__ = ["InlineLauncher", "ProcessLauncher", "RayLauncher", "make_launcher", "RayUnavailable"]
+__all__ = ["InlineLauncher", "ProcessLauncher", "RayLauncher", "make_launcher", "run_all", "RayUnavailable"]
 
 
 def _lost(args, exc) -> dict:
@@ -206,3 +206,25 @@ def make_launcher(kind: str, workers: int | None = None, address: str | None = "
     if kind == "ray":
         return RayLauncher(address=address, num_cpus=num_cpus, num_gpus=num_gpus, capacity=workers)
     raise ValueError(f"unknown launcher {kind!r}; expected 'local' or 'ray'")
+
+
+def run_all(calls: list[tuple[str, tuple]], fn, launcher, *, desc: str, progress: bool = True) -> list[tuple[str, dict]]:
+    """``fn(*args)`` for each ``(label, args)`` of ``calls`` on ``launcher``, at most its
+    ``capacity`` at once, then close it; ``[(label, result)]`` in the order they finished.
+    ``fn`` must not raise (report failures in its result) and pickle for a process launcher."""
+    from tqdm.auto import tqdm
+
+    out, in_flight, queue = [], {}, list(calls)
+    bar = tqdm(total=len(calls), desc=desc, unit="task", disable=not progress)
+    try:
+        while queue or in_flight:
+            while queue and len(in_flight) < launcher.capacity:
+                label, args = queue.pop(0)
+                in_flight[launcher.submit(fn, *args)] = label
+            for handle, result in launcher.wait(list(in_flight)):
+                out.append((in_flight.pop(handle), result))
+                bar.update(1)
+    finally:
+        bar.close()
+        launcher.close()
+    return out

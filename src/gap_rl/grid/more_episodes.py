@@ -15,6 +15,7 @@ from typing import Callable
 
 from gap_rl.grid.api import lazy_evaluate_more_episodes
 from gap_rl.grid.episodes import pooled_episodes
+from gap_rl.grid.launchers import run_all
 from gap_rl.grid.runner import run_status
 from gap_rl.grid.spec import Run
 
@@ -54,21 +55,6 @@ def add_episodes(todo: list[tuple[Run, int]], results_dir: Path, launcher,
 
     ``evaluate(cfg, run_dir, episodes) -> file`` must be picklable for a process launcher.
     """
-    from tqdm.auto import tqdm
-
-    records, in_flight, queue = [], {}, list(todo)
-    bar = tqdm(total=len(todo), desc="more episodes", unit="run", disable=not progress)
-    try:
-        while queue or in_flight:
-            while queue and len(in_flight) < launcher.capacity:
-                run, episodes = queue.pop(0)
-                handle = launcher.submit(_evaluate_task, evaluate, run.config, str(results_dir / run.id), episodes)
-                in_flight[handle] = run.id
-            for handle, out in launcher.wait(list(in_flight)):
-                run_id = in_flight.pop(handle)
-                records.append({"run_id": run_id, **out})
-                bar.update(1)
-    finally:
-        bar.close()
-        launcher.close()
-    return records
+    calls = [(run.id, (evaluate, run.config, str(results_dir / run.id), episodes)) for run, episodes in todo]
+    done = run_all(calls, _evaluate_task, launcher, desc="more episodes", progress=progress)
+    return [{"run_id": run_id, **out} for run_id, out in done]

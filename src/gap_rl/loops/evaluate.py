@@ -95,6 +95,23 @@ def _max_steps(base_env, cfg: EvalConfig) -> int:
     return max(limit) if isinstance(limit, (list, tuple)) else int(limit)  # a batched env lists its envs'
 
 
+def _stage_names(base_env, stages: list) -> tuple[str, ...]:
+    """The names of the ``"stages"`` flags the episodes recorded (``stages``, one list of
+    flags per episode, or None), from the env's ``stage_names``; ``()`` when none were."""
+    if all(s is None for s in stages):
+        return ()
+    names = getattr(base_env, "stage_names", None)
+    if base_env.batch_dims and names is not None:  # a batched env lists its envs'
+        names = {tuple(n) for n in names}
+        if len(names) > 1:
+            raise ValueError(f"the envs of a batched evaluation have different stages: {sorted(names)}")
+        names = names.pop()
+    if names is None or any(s is None or len(s) != len(names) for s in stages):
+        raise ValueError(f"the env writes \"stages\" flags ({[None if s is None else len(s) for s in stages]} per "
+                         f"episode) but names {names!r} (its stage_names)")
+    return tuple(names)
+
+
 def _serial_episodes(env, actor, cfg: EvalConfig, max_steps: int):
     """Episode ``i`` in the one env, seeded ``cfg.seed + i``: yields ``(i, rollout [T])``."""
     for i in range(cfg.episodes):
@@ -169,7 +186,10 @@ def evaluate_policy(env_or_factory, policy: DiffusionPolicy, backbone: Backbone 
     not meet the serial one's episodes exactly.
 
     An episode counts as a success when the task's success flag is raised at any step
-    (success-once, as robomimic and ManiSkill's own baselines evaluate).
+    (success-once, as robomimic and ManiSkill's own baselines evaluate). For a task with
+    stages (:mod:`gap_rl.envs.stages`) the record also says which stages each episode
+    reached (``stage_names``, ``episode_stages``: one list of flags per episode, and
+    ``stage_counts``), which tells apart policies that both fail.
     ``on_rollout(i, rollout, success)`` sees each episode (e.g. to write a video);
     given one, the rollouts keep their camera images, and every frame is rendered.
     Otherwise, with ``cfg.render_only_read_frames``, a simulator env renders only the
@@ -191,7 +211,7 @@ def evaluate_policy(env_or_factory, policy: DiffusionPolicy, backbone: Backbone 
         max_steps = _max_steps(base_env, cfg)
         num_envs = base_env.batch_size.numel()
         episodes = (_batched_episodes if base_env.batch_dims else _serial_episodes)(env, actor, cfg, max_steps)
-        outcomes, lengths = [None] * cfg.episodes, [None] * cfg.episodes
+        outcomes, lengths, stages = [None] * cfg.episodes, [None] * cfg.episodes, [None] * cfg.episodes
         t0 = time.perf_counter()
         bar = tqdm(total=cfg.episodes, desc="evaluate", unit="ep", dynamic_ncols=True)
         for i, rollout in episodes:
@@ -199,19 +219,26 @@ def evaluate_policy(env_or_factory, policy: DiffusionPolicy, backbone: Backbone 
             if on_rollout is not None:
                 on_rollout(i, rollout, success)
             outcomes[i], lengths[i] = success, rollout.batch_size[0]
+            if ("next", "stages") in rollout.keys(True):  # the flags stay raised: the last step's are the episode's
+                stages[i] = rollout["next", "stages"][-1].tolist()
             bar.update(1)
             bar.set_postfix(success=f"{sum(o for o in outcomes if o)}/{bar.n}")
         bar.close()
         elapsed = time.perf_counter() - t0
+        stage_names = _stage_names(base_env, stages)  # (a batched env's envs exist once it has run)
     finally:
         if owned:
             base_env.close()
         else:
             _rendering_only(restore, base_env)
-    return {
+    record = {
         "success_rate": sum(outcomes) / len(outcomes), "successes": sum(outcomes), "episodes": len(outcomes),
         "episode_success": outcomes, "episode_lengths": lengths, "seeds": [cfg.seed + i for i in range(cfg.episodes)],
         "env_steps_per_second": sum(lengths) / elapsed if elapsed > 0 else None,
         "num_envs": num_envs, "render_only_read_frames": frames is not None,
         **device_record(device, getattr(backbone, "autocast", None)),
     }
+    if stage_names:
+        record.update(stage_names=list(stage_names), episode_stages=stages,
+                      stage_counts={n: sum(s[k] for s in stages) for k, n in enumerate(stage_names)})
+    return record

@@ -44,8 +44,6 @@ def run_episode(env, expert: Expert, seed: int | None = None, max_steps: int | N
         if td["next", "done"].any():
             break
         td = step_mdp(td, exclude_action=True)
-    if hasattr(expert, "end_episode"):
-        expert.end_episode()
     traj = torch.stack(steps, 0)
     success = bool(traj["next", "success"].any())
     return traj, success

@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from gap_rl.envs.experts.base import CLOSE, OPEN, POS_SCALE, ROT_SCALE
 from gap_rl.envs.experts.robosuite_waypoints import _RobosuiteWaypointExpert
+from gap_rl.envs.stages import grasping
 
 
 def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
@@ -118,11 +119,10 @@ class ToolHangExpert(_RobosuiteWaypointExpert):
     While an object is held, the servo phases servo the *object* (a point on it and its
     orientation, read from the simulator every step), so slip in the grasp is
     corrected; a missed grasp is retried, a jammed threading backs out and retries.
-    ``milestones`` says which stages an episode reached (see :attr:`MILESTONES`);
-    ``phase_log`` lists ``(phase, step)`` as phases were entered.
+    ``phase_log`` lists ``(phase, step)`` as phases were entered; which of the task's
+    stages an episode reached is the env's to say (``env.stages_reached``, see
+    :mod:`gap_rl.envs.stages`).
     """
-
-    MILESTONES = ("frame_grasped", "frame_upright", "frame_inserted", "tool_grasped", "tool_hung")
 
     bar_yaw = np.pi / 2  # world yaw of the frame's x axis (hook end -> post) once it stands
     frame_grasp_tilt = 0.6  # rad: grasp approach tilted from the frame's normal toward its tip
@@ -135,7 +135,6 @@ class ToolHangExpert(_RobosuiteWaypointExpert):
         self.t = 0
         self.kin = _ArmKinematics(rs)
         self.home_rot = self.eef_rot()
-        self.milestones = dict.fromkeys(self.MILESTONES, False)
         self.phase_log: list[tuple[str, int]] = []
         self._frame_b = rs.obj_body_id["frame"]
         self._tool_b = rs.obj_body_id["tool"]
@@ -176,7 +175,7 @@ class ToolHangExpert(_RobosuiteWaypointExpert):
         return self.body_rot(self._tool_b)
 
     def grasping(self, obj) -> bool:
-        return bool(self.rs._check_grasp(gripper=self.rs.robots[0].gripper, object_geoms=obj))
+        return grasping(self.rs, obj)
 
     def frame_tilt(self) -> float:
         """Angle (rad) between the frame's post (its z axis) and the vertical."""
@@ -264,26 +263,7 @@ class ToolHangExpert(_RobosuiteWaypointExpert):
         z = np.array([0.0, 0.0, -1.0])
         return Rotation.from_matrix(np.stack([x, np.cross(z, x), z], axis=1))
 
-    def end_episode(self) -> None:
-        """Called by :func:`run_episode` after the last step (the env stops at success)."""
-        self._update_milestones()
-
-    def _update_milestones(self) -> None:
-        ms = self.milestones
-        rs = self.rs
-        if not ms["frame_grasped"] and self.grasping(rs.frame) and self.geom_pos(self._grip_g)[2] > self.table_z + 0.04:
-            ms["frame_grasped"] = True
-        if ms["frame_grasped"] and not ms["frame_upright"] and self.frame_tilt() < np.deg2rad(10) and self.grasping(rs.frame):
-            ms["frame_upright"] = True
-        if not ms["frame_inserted"] and rs._check_frame_assembled():
-            ms["frame_inserted"] = True
-        if not ms["tool_grasped"] and self.grasping(rs.tool) and self.geom_pos(self._tool_grip_g)[2] > self.table_z + 0.04:
-            ms["tool_grasped"] = True
-        if not ms["tool_hung"] and rs._check_tool_on_frame():
-            ms["tool_hung"] = True
-
     def act(self, td) -> torch.Tensor:
-        self._update_milestones()
         for _ in range(8):  # a phase may hand over to the next one at once
             out = getattr(self, "_p_" + self.phase)()
             if isinstance(out, str):
