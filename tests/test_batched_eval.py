@@ -4,7 +4,7 @@ import functools
 
 import pytest
 import torch
-from torchrl.data import Binary
+from torchrl.data import Binary, Composite
 
 from gap_rl.config import EvalConfig
 from gap_rl.loops.evaluate import evaluate_policy
@@ -23,17 +23,15 @@ class ActionScoredEnv(TwoCameraEnv):
     from the seed at reset: the outcome depends on the seed and on the policy's noise.
     One stage, ``"half_way"``: both actions once over half the threshold (kept raised)."""
 
-    stage_names = ("half_way",)
-
     def __init__(self):
         super().__init__(size=32, success_after=10**9)  # (only for the success entry of the spec)
-        self.observation_spec["stages"] = Binary(n=1, shape=(1,), dtype=torch.bool)
+        self.observation_spec["stages"] = Composite(half_way=Binary(n=1, shape=(1,), dtype=torch.bool))
 
     def _reset(self, tensordict=None):
         out = super()._reset(tensordict)
         self.threshold = 0.2 + 0.8 * float(torch.rand(1, generator=self.rng, device="cpu"))
         self.half_way = False
-        out["stages"] = torch.tensor([False])
+        out["stages", "half_way"] = torch.tensor([False])
         return out
 
     def _step(self, tensordict):
@@ -44,7 +42,7 @@ class ActionScoredEnv(TwoCameraEnv):
         for key in ("done", "terminated", "success"):
             out[key] = torch.tensor([success])
         out["reward"] = torch.tensor([float(success)])
-        out["stages"] = torch.tensor([self.half_way])
+        out["stages", "half_way"] = torch.tensor([self.half_way])
         return out
 
 

@@ -103,7 +103,7 @@ def test_tool_hang_expert_succeeds():
     finally:
         env.close()
     assert success
-    assert traj["next", "stages"][-1].all(), dict(zip(env.stage_names, traj["next", "stages"][-1].tolist()))
+    assert all(env.stages_reached.values()), env.stages_reached
     assert traj.shape[0] < env.max_episode_steps
     assert traj["action"].abs().max() <= 1.0
     phases = [name for name, _ in expert.phase_log]

@@ -7,7 +7,7 @@ import torch
 
 from gap_rl.envs import SHIPPED_TASKS, make_env
 from gap_rl.envs.experts import make_expert, run_episode
-from gap_rl.envs.stages import Stage, StageTracker, stage_names, stages_for
+from gap_rl.envs.stages import Stage, StageTracker, stage_flags, stage_names, stages_for
 
 
 def _tracker():
@@ -60,9 +60,11 @@ def test_the_expert_reaches_every_stage_in_order_before_success(task):
     finally:
         env.close()
     assert success
-    assert not reset["stages"].any() and not still["stages"].any()
-    flags = traj["next", "stages"]
-    assert flags.shape == (traj.shape[0], len(stage_names(SHIPPED_TASKS[task])))
+    names = stage_names(SHIPPED_TASKS[task])
+    assert not stage_flags(reset, names).any() and not stage_flags(still, names).any()
+    assert list(reset["stages"].keys()) == list(names)
+    flags = stage_flags(traj["next"], names)
+    assert flags.shape == (traj.shape[0], len(names))
     assert (flags[1:].int() >= flags[:-1].int()).all()  # once raised, kept raised
     first = [int(flags[:, k].nonzero()[0, 0]) for k in range(flags.shape[1])]
     success_step = int(traj["next", "success"].reshape(-1).nonzero()[0, 0])

@@ -6,7 +6,9 @@
 Episodes use seeds ``seed, seed + 1, ...`` so two policies meet the same initial
 states; each episode's diffusion noise is seeded with its episode seed too, so
 ``--num-envs N`` (N episodes side by side, one batched policy call) runs the same
-episodes. Success is success-once (any step). Videos show both cameras side by side.
+episodes. Success is success-once (any step); for a task with stages the record also
+says which ones each episode reached (``episode_stages``, ``stage_counts``). Videos show
+both cameras side by side.
 
 (``python -m gap_rl.evaluate`` is the same command.)
 """
@@ -92,7 +94,8 @@ def main(argv=None) -> int:
     result["backbone_provenance"] = meta["backbone"].get("provenance")
     if args.out:
         atomic_write_json(args.out, result)
-    print(json.dumps({k: result[k] for k in ("success_rate", "successes", "episodes")}, indent=1))
+    print(json.dumps({k: result[k] for k in ("success_rate", "successes", "episodes", "stage_counts") if k in result},
+                     indent=1))
     return 0
 
 

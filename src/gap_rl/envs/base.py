@@ -136,9 +136,9 @@ class SimTaskEnv(EnvBase):
 
     Keys: ``(cam, "pixels")`` uint8 [H,W,3]; ``(cam, "masks")`` bool [M,H,W] when
     ``masks=True``; ``"observation"`` float32 [D]; ``"state"`` float64 [S];
-    ``"success"`` bool [1]; ``"stages"`` bool [S] for a task with stages (each raised
-    from the first step its stage held, see :mod:`gap_rl.envs.stages` and
-    :attr:`stage_names`); ``"reward"``; ``done`` / ``terminated`` / ``truncated``.
+    ``"success"`` bool [1]; ``("stages", name)`` bool [1] for each stage of a task with
+    stages (raised from the first step the stage held, see :mod:`gap_rl.envs.stages`;
+    :attr:`stage_names` in order); ``"reward"``; ``done`` / ``terminated`` / ``truncated``.
 
     ``terminated`` is raised at the first successful step when
     ``terminate_on_success`` (the default; robomimic / ManiSkill "success once"
@@ -198,7 +198,8 @@ class SimTaskEnv(EnvBase):
         obs["state"] = Unbounded((self.backend.state_dim(),), dtype=torch.float64, device=self.device)
         obs["success"] = Categorical(2, shape=(1,), dtype=torch.bool, device=self.device)
         if self.stage_names:
-            obs["stages"] = Categorical(2, shape=(len(self.stage_names),), dtype=torch.bool, device=self.device)
+            obs["stages"] = Composite({name: Categorical(2, shape=(1,), dtype=torch.bool, device=self.device)
+                                       for name in self.stage_names}, device=self.device)
         self.observation_spec = Composite(obs, device=self.device)
         self.action_spec = Bounded(-1.0, 1.0, shape=(self.task.action_dim,), dtype=torch.float32, device=self.device)
         self.reward_spec = Unbounded((1,), dtype=torch.float32, device=self.device)
@@ -228,7 +229,9 @@ class SimTaskEnv(EnvBase):
     def _with_stages(self, td: TensorDict) -> TensorDict:
         """``td`` with ``"stages"`` after checking the stages on the simulator's state now."""
         if self.stage_names:
-            td["stages"] = torch.from_numpy(self._stages.update(self.backend.stage_source()))
+            flags = self._stages.update(self.backend.stage_source())
+            td["stages"] = TensorDict({name: torch.tensor([bool(f)]) for name, f in zip(self.stage_names, flags)},
+                                      batch_size=[], device=self.device)
         return td
 
     # ------------------------------------------------------------ frame check
@@ -320,7 +323,7 @@ class SimTaskEnv(EnvBase):
 
     @property
     def stage_names(self) -> tuple[str, ...]:
-        """Names of the ``"stages"`` flags, in order; ``()`` for a task without stages."""
+        """The task's stages, in order (the keys under ``"stages"``); ``()`` for a task without any."""
         return self._stages.names
 
     @property

@@ -2,10 +2,9 @@
 
 Success is one bit per episode, so two policies that both fail every episode look the
 same. A task's stages (the object grasped, lifted, brought over its goal, ...) grade
-the failures: :class:`SimTaskEnv` writes ``"stages"`` (bool ``[S]``, in
-:func:`stage_names` order), each flag raised at the first step its stage holds and kept
-raised for the rest of the episode, and the evaluation records which stages each
-episode reached.
+the failures: :class:`SimTaskEnv` writes ``("stages", name)`` (bool ``[1]``) for each
+stage, raised at the first step the stage holds and kept raised for the rest of the
+episode, and the evaluation records which stages each episode reached.
 
 A stage's check reads the simulator: for robosuite the task env itself
 (``robosuite.make``'s env), for ManiSkill the dict of its ``evaluate()``, which the
@@ -21,10 +20,11 @@ from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
 import numpy as np
+import torch
 
 from .tasks import TaskSpec
 
-__all__ = ["Stage", "StageTracker", "grasping", "stage_names", "stages_for"]
+__all__ = ["Stage", "StageTracker", "grasping", "stage_flags", "stage_names", "stages_for"]
 
 
 @dataclass(frozen=True)
@@ -167,3 +167,8 @@ def stages_for(spec: TaskSpec) -> tuple[Stage, ...]:
 
 def stage_names(spec: TaskSpec) -> tuple[str, ...]:
     return tuple(s.name for s in stages_for(spec))
+
+
+def stage_flags(td, names) -> torch.Tensor:
+    """The ``("stages", name)`` entries of ``td`` for ``names`` side by side: bool ``[..., S]``."""
+    return torch.cat([td["stages", name] for name in names], dim=-1)

@@ -263,7 +263,7 @@ def stage_eval_main(argv: list[str] | None = None) -> int:
         if run_status(run, results_dir) != "done":
             print(f"  not finished, skipped: {run.id}")
             continue
-        calls += [(run.id, (run.config, str(record), str(policy), device))
+        calls += [(run.id, (run.config, str(results_dir / run.id), str(record), str(policy), device))
                   for record, policy in evaluations_without_stages(results_dir / run.id)]
     print(f"grid {grid.name}: {len(calls)} evaluation record(s) to give stages")
     done = run_all(calls, add_stages, make_launcher("local", workers=args.workers), desc="stages",

@@ -3,12 +3,14 @@
 An evaluation is repeatable: the same policy on the same seeds runs the same episodes.
 Each evaluation record of a finished run that lacks ``stage_counts`` (``eval.json``,
 ``eval_step_<step>.json``, ``more_episodes/eval_s<seed>.json``) is run again with the
-run's evaluation settings on its own seeds, into ``<record>.rerun.json``. When every
+run's evaluation settings on its own seeds, into ``<run>/stage_reruns/``. When every
 episode's success and length are the ones recorded, the record gains the rerun's
 stages (``stage_names``, ``episode_stages``, ``stage_counts``, and ``stages_rerun``
 saying where they came from) and the rerun file goes; the rates already reported do
 not change. Otherwise the record is left alone, the rerun file stays beside it, and
 the mismatch is reported.
+
+A rerun file is reused when it exists, so an interrupted pass resumes.
 """
 
 from __future__ import annotations
@@ -17,11 +19,12 @@ import json
 from pathlib import Path
 
 from gap_rl.atomic import atomic_write_json
-from gap_rl.grid.episodes import MORE_EPISODES_DIR
+from gap_rl.grid.episodes import more_episode_files
 
-__all__ = ["evaluations_without_stages", "add_stages"]
+__all__ = ["add_stages", "evaluations_without_stages", "staged_evaluations"]
 
 STAGE_KEYS = ("stage_names", "episode_stages", "stage_counts")
+RERUN_DIR = "stage_reruns"
 
 
 def _policy_of(record: Path, run_dir: Path) -> Path:
@@ -31,34 +34,61 @@ def _policy_of(record: Path, run_dir: Path) -> Path:
     return run_dir / "policy"
 
 
+def _evaluation_records(run_dir: Path) -> list[Path]:
+    """The run's evaluation records: the final policy's (``eval.json`` and those of more
+    episodes), then each snapshot's."""
+    return [p for p in [run_dir / "eval.json", *more_episode_files(run_dir), *sorted(run_dir.glob("eval_step_*.json"))]
+            if p.is_file()]
+
+
 def evaluations_without_stages(run_dir: Path) -> list[tuple[Path, Path]]:
     """``[(record, policy folder)]`` for each evaluation record of ``run_dir`` without stages."""
     run_dir = Path(run_dir)
-    records = [run_dir / "eval.json", *sorted(run_dir.glob("eval_step_*.json")),
-               *sorted((run_dir / MORE_EPISODES_DIR).glob("eval_s*.json"))]
-    out = []
-    for record in records:
-        if record.is_file() and "stage_counts" not in json.loads(record.read_text()):
-            out.append((record, _policy_of(record, run_dir)))
-    return out
+    return [(record, _policy_of(record, run_dir)) for record in _evaluation_records(run_dir)
+            if "stage_counts" not in json.loads(record.read_text())]
 
 
-def _rerun_path(record: Path) -> Path:
-    return record.with_name(record.stem + ".rerun.json")
+def staged_evaluations(run_dir: Path) -> list[dict]:
+    """Stages reached per evaluated policy of ``run_dir``: ``[{"step": snapshot step, or
+    None for the final policy, "episodes", "stage_names", "stage_counts"}]``, the final
+    policy's records pooled; only records with stages count."""
+    pooled: dict = {}
+    for record in _evaluation_records(Path(run_dir)):
+        rec = json.loads(record.read_text())
+        if "stage_counts" not in rec:
+            continue
+        step = int(record.stem.removeprefix("eval_step_")) if record.name.startswith("eval_step_") else None
+        row = pooled.setdefault(step, {"step": step, "episodes": 0, "stage_names": rec["stage_names"],
+                                       "stage_counts": dict.fromkeys(rec["stage_names"], 0)})
+        if rec["stage_names"] != row["stage_names"]:
+            raise ValueError(f"{record}: stages {rec['stage_names']} differ from the run's other records' "
+                             f"{row['stage_names']}")
+        row["episodes"] += len(rec["episode_stages"])
+        for name in row["stage_names"]:
+            row["stage_counts"][name] += int(rec["stage_counts"][name])
+    return list(pooled.values())
 
 
-def add_stages(cfg: dict, record: str, policy_dir: str, device: str = "cpu") -> dict:
-    """Rerun the evaluation in ``record`` and add its stages (see the module docstring);
-    a launcher task: ``{"record", "status": "ok" | "mismatch" | "failed", ...}``, never raises."""
+def _rerun_path(record: Path, run_dir: Path) -> Path:
+    """Where ``record``'s rerun goes: ``<run>/stage_reruns/`` (outside every folder whose
+    records are read as evaluations), named after the record's path in the run."""
+    return run_dir / RERUN_DIR / "__".join(record.relative_to(run_dir).parts)
+
+
+def add_stages(cfg: dict, run_dir: str, record: str, policy_dir: str, device: str = "cpu") -> dict:
+    """Rerun the evaluation in ``record`` (a file in ``run_dir``) and add its stages (see
+    the module docstring); a launcher task: ``{"record", "status": "ok" | "mismatch" |
+    "failed", ...}``, never raises."""
     from gap_rl.experiment import evaluate_once, with_defaults
 
-    record, out = Path(record), {"record": str(record)}
+    run_dir, record, out = Path(run_dir), Path(record), {"record": str(record)}
     try:
         old = json.loads(record.read_text())
         seeds = old.get("seeds") or []
         if not seeds or seeds != list(range(seeds[0], seeds[0] + len(seeds))):
             raise ValueError(f"{record}: expected consecutive 'seeds', got {seeds[:5]}...")
-        rerun_file = _rerun_path(record)
+        rerun_file = _rerun_path(record, run_dir)
+        rerun_file.parent.mkdir(exist_ok=True)
         new = evaluate_once(with_defaults(cfg), Path(policy_dir), rerun_file, device=device,
                             episodes=len(seeds), seed=seeds[0])
         same = {k: new.get(k) == old.get(k) for k in ("seeds", "episode_success", "episode_lengths")}
@@ -71,6 +101,8 @@ def add_stages(cfg: dict, record: str, policy_dir: str, device: str = "cpu") -> 
             "episode_success_and_lengths_equal": True, "seconds": new.get("seconds"),
             "env_steps_per_second": new.get("env_steps_per_second")}})
         rerun_file.unlink()
+        if not any(rerun_file.parent.iterdir()):
+            rerun_file.parent.rmdir()
         return {**out, "status": "ok", "stage_counts": new["stage_counts"]}
     except Exception as e:  # noqa: BLE001 - recorded and printed by the caller
         return {**out, "status": "failed", "error": f"{type(e).__name__}: {e}"}

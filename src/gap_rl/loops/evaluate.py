@@ -13,6 +13,7 @@ from tqdm.auto import tqdm
 from gap_rl.config import EvalConfig, PolicyConfig
 from gap_rl.devices import device_record, resolve_device
 from gap_rl.envs.base import SimTaskEnv
+from gap_rl.envs.stages import stage_flags
 from gap_rl.models.backbones import Backbone
 from gap_rl.policy import DiffusionPolicy
 from gap_rl.policy.actor import DiffusionChunkActor, RecedingHorizonActor, ReplanFrames, receding_horizon_actor
@@ -95,21 +96,10 @@ def _max_steps(base_env, cfg: EvalConfig) -> int:
     return max(limit) if isinstance(limit, (list, tuple)) else int(limit)  # a batched env lists its envs'
 
 
-def _stage_names(base_env, stages: list) -> tuple[str, ...]:
-    """The names of the ``"stages"`` flags the episodes recorded (``stages``, one list of
-    flags per episode, or None), from the env's ``stage_names``; ``()`` when none were."""
-    if all(s is None for s in stages):
-        return ()
-    names = getattr(base_env, "stage_names", None)
-    if base_env.batch_dims and names is not None:  # a batched env lists its envs'
-        names = {tuple(n) for n in names}
-        if len(names) > 1:
-            raise ValueError(f"the envs of a batched evaluation have different stages: {sorted(names)}")
-        names = names.pop()
-    if names is None or any(s is None or len(s) != len(names) for s in stages):
-        raise ValueError(f"the env writes \"stages\" flags ({[None if s is None else len(s) for s in stages]} per "
-                         f"episode) but names {names!r} (its stage_names)")
-    return tuple(names)
+def _stage_names(base_env) -> tuple[str, ...]:
+    """The keys under the env's ``"stages"`` (:mod:`gap_rl.envs.stages`), in order; ``()`` for none."""
+    spec = base_env.observation_spec
+    return tuple(spec["stages"].keys()) if "stages" in spec.keys() else ()
 
 
 def _serial_episodes(env, actor, cfg: EvalConfig, max_steps: int):
@@ -211,6 +201,7 @@ def evaluate_policy(env_or_factory, policy: DiffusionPolicy, backbone: Backbone 
         max_steps = _max_steps(base_env, cfg)
         num_envs = base_env.batch_size.numel()
         episodes = (_batched_episodes if base_env.batch_dims else _serial_episodes)(env, actor, cfg, max_steps)
+        stage_names = _stage_names(base_env)
         outcomes, lengths, stages = [None] * cfg.episodes, [None] * cfg.episodes, [None] * cfg.episodes
         t0 = time.perf_counter()
         bar = tqdm(total=cfg.episodes, desc="evaluate", unit="ep", dynamic_ncols=True)
@@ -219,13 +210,12 @@ def evaluate_policy(env_or_factory, policy: DiffusionPolicy, backbone: Backbone 
             if on_rollout is not None:
                 on_rollout(i, rollout, success)
             outcomes[i], lengths[i] = success, rollout.batch_size[0]
-            if ("next", "stages") in rollout.keys(True):  # the flags stay raised: the last step's are the episode's
-                stages[i] = rollout["next", "stages"][-1].tolist()
+            if stage_names:  # the flags stay raised: the last step's are the episode's
+                stages[i] = stage_flags(rollout["next"][-1], stage_names).tolist()
             bar.update(1)
             bar.set_postfix(success=f"{sum(o for o in outcomes if o)}/{bar.n}")
         bar.close()
         elapsed = time.perf_counter() - t0
-        stage_names = _stage_names(base_env, stages)  # (a batched env's envs exist once it has run)
     finally:
         if owned:
             base_env.close()

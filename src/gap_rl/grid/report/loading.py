@@ -10,6 +10,7 @@ import yaml
 
 from gap_rl.grid.episodes import pooled_episodes
 from gap_rl.grid.spec import REPO_ROOT
+from gap_rl.grid.stage_records import staged_evaluations
 
 
 @dataclass
@@ -44,6 +45,7 @@ def load_results(results_dir: Path) -> Results:
         if isinstance(res, dict) and res.get("status") == "ok":
             success, seeds, added = pooled_episodes(res, d)
             res["episodes_pooled"] = {"success": success, "seeds": seeds, "added_files": [str(p) for p in added]}
+            res["stages_reached"] = staged_evaluations(d)
             results.append(res)
             seen.add(d.name)
             continue

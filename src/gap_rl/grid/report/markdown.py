@@ -8,7 +8,7 @@ from collections import defaultdict
 from gap_rl.grid.report.loading import Results
 from gap_rl.grid.report.tables import (
     RANDOM_BANNER, TASK_NAMES, Cell, _cell_text, _expected_seeds, _flat, _ms, _row_sort_key, backbone_description,
-    base_label, curve_rows, difference_rows, interval_rows, row_label, row_paths,
+    base_label, curve_rows, difference_rows, interval_rows, row_label, row_paths, stage_rows,
 )
 
 
@@ -147,6 +147,7 @@ def render_markdown(res: Results, blocks, banner: bool, title: str) -> str:
     out += _md_blocks(blocks, banner, n_seeds)
     out += _md_intervals(blocks, banner)
     out += _md_curve(res.results, banner)
+    out += _md_stages(res.results, banner)
     out += _md_demo_digests(res.results)
 
     params = _param_rows(res.results)
@@ -228,4 +229,27 @@ def _md_curve(results, banner) -> list[str]:
         out.append(f"| {r['task']} | {r['num_demos']} | {r['label']} | {r['seed']} | {r['step']:,} | {seen} | "
                    f"{r['successes']}/{r['episodes']} | {r['rate']:.3f} | [{r['low']:.3f}, {r['high']:.3f}] |")
     out.append("")
+    return out
+
+
+def _md_stages(results, banner) -> list[str]:
+    rows = stage_rows(results)
+    if not rows:
+        return []
+    out = ["## Stages reached", ""]
+    if banner:
+        out += [f"> **{RANDOM_BANNER}**", ""]
+    out += ["Episodes that reached each of the task's stages on the way to success (`gap_rl.envs.stages`), "
+            "on the same episodes as the success rates; interval: Wilson 95%.", ""]
+    for task in sorted({r["task"] for r in rows}):
+        task_rows = sorted((r for r in rows if r["task"] == task),
+                           key=lambda r: (r["num_demos"], r["label"], str(r["seed"]), r["step"] or 0, r["final"]))
+        names = [name for name, *_ in task_rows[0]["stages"]]
+        out += ["| Task | N | Method | seed | training steps | episodes | " + " | ".join(f"`{n}`" for n in names) + " |",
+                "|---|---|---|---|---|---|" + "---|" * len(names)]
+        for r in task_rows:
+            step = "–" if r["step"] is None else f"{r['step']:,}"
+            cells = " | ".join(f"{k}/{r['episodes']} [{lo:.2f}, {hi:.2f}]" for _, k, lo, hi in r["stages"])
+            out.append(f"| {task} | {r['num_demos']} | {r['label']} | {r['seed']} | {step} | {r['episodes']} | {cells} |")
+        out.append("")
     return out

@@ -369,3 +369,23 @@ def curve_rows(results: list[dict]) -> list[dict]:
                         "episodes": int(point["episodes"]), "rate": float(point["success_rate"]), "low": lo,
                         "high": hi, "batch_size": get_path(cfg, "train.batch_size", None)})
     return out
+
+
+def stage_rows(results: list[dict]) -> list[dict]:
+    """Stages reached per evaluated policy (``res["stages_reached"]``, see
+    :func:`gap_rl.grid.stage_records.staged_evaluations`), with Wilson 95% intervals; the
+    final policy's step is the run's last curve point (None without a curve)."""
+    paths = row_paths(results)
+    out = []
+    for r in results:
+        cfg = r["config"]
+        curve = (r.get("metrics") or {}).get("curve") or []
+        for ev in r.get("stages_reached") or []:
+            step = ev["step"] if ev["step"] is not None else (int(curve[-1]["step"]) if curve else None)
+            n = ev["episodes"]
+            stages = [(name, ev["stage_counts"][name], *wilson_interval(ev["stage_counts"][name], n))
+                      for name in ev["stage_names"]]
+            out.append({"task": cfg["task"], "num_demos": cfg["num_demos"], "label": row_label(cfg, paths),
+                        "seed": cfg.get("seed"), "step": step, "final": ev["step"] is None, "episodes": n,
+                        "stages": stages})
+    return out
