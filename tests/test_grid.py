@@ -495,7 +495,7 @@ def test_ray_launcher_local_instance(tmp_path):
 # ---------------------------------------------------------------- the shipped grids
 
 
-SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "default_afa_narrow": 20, "curve": 2, "square_curve": 2, "square_5seeds": 10, "tool_hang_curve": 2, "smoke": 2,
+SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "default_afa_narrow": 20, "curve": 2, "square_curve": 2, "square_5seeds": 10, "tool_hang_curve": 2, "tool_hang_16k": 2, "smoke": 2,
            "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "stack_cube_ee_scenes_place_sphere": 6, "stack_cube_ee_scenes_50demos": 20, "stack_cube_ee_scenes_loss": 15, "stack_cube_ee_scenes_dmin": 6, "stack_cube_ee_scenes_afa": 15, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
@@ -733,6 +733,18 @@ def test_stack_cube_ee_scenes_16k_is_seed_0_of_the_3seeds_grid_through_the_whole
         assert train["steps"] == train["schedule_steps"] == 16000 and train["snapshot_at"] == [4000, 8000, 12000]
         assert {**cfg, "train": ref[method]["train"]} == ref[method]
         assert {**train, "steps": 8000, "snapshot_at": [4000]} == ref[method]["train"]
+
+
+def test_tool_hang_16k_is_the_tool_hang_curve_through_the_whole_schedule():
+    ref = {r.config["method"]: r.config for r in load_grid("tool_hang_curve").runs}
+    grid = load_grid("tool_hang_16k")
+    runs = {r.config["method"]: r.config for r in grid.runs}
+    assert grid.name == "tool_hang_16k" and sorted(runs) == ["gap", "ss"]
+    for method, cfg in runs.items():
+        train = cfg["train"]
+        assert train["steps"] == train["schedule_steps"] == 16000 and train["snapshot_at"] == [4000, 8000, 12000]
+        assert {**cfg, "train": ref[method]["train"]} == ref[method]
+        assert {**train, "steps": 8000, "snapshot_at": [2000, 4000, 6000]} == ref[method]["train"]
 
 
 @pytest.mark.parametrize("grid, reference, moved", [
