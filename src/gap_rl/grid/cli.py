@@ -62,6 +62,36 @@ def _silence_progress_bars() -> None:
     os.environ["TQDM_DISABLE"] = "1"
 
 
+def _add_evaluation_args(p: argparse.ArgumentParser) -> None:
+    """The options of the commands that evaluate finished runs again."""
+    p.add_argument("--workers", type=int, default=None, help="evaluations at once, each in its own process")
+    p.add_argument("--device", default=None, help="evaluate on this device ('auto', 'cpu', 'cuda', 'cuda:N'; "
+                                                  "default: the run's own)")
+    p.add_argument("--no-report", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars, the evaluations' included")
+
+
+def _evaluated_runs(args) -> tuple | None:
+    """``(grid, runs, results folder)`` for a command of :func:`_add_evaluation_args`, or
+    None after printing why there are none."""
+    if args.no_progress:
+        _silence_progress_bars()
+    try:
+        grid, runs = _selected_runs(args.grid, args.only, args.device)
+        return grid, runs, _existing_results_dir(args.results_root, grid)
+    except (GridError, DeviceError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return None
+
+
+def _report_unless_told_not_to(args, results_dir: Path) -> None:
+    if not args.no_report:
+        from gap_rl.grid.report import make_report
+
+        make_report(results_dir)
+        print(f"report: {results_dir / 'report' / 'report.md'}")
+
+
 def _selected_runs(grid_name: str, only: list[str], device: str | None = None) -> tuple:
     """``--grid``'s grid and its runs, kept by ``--only`` and placed by ``--device``."""
     grid = load_grid(grid_name)
@@ -191,19 +221,12 @@ def more_episodes_main(argv: list[str] | None = None) -> int:
     _add_selection_args(p)
     p.add_argument("--total", type=int, required=True,
                    help="episodes each finished run should have in all (the grid's evaluation included)")
-    p.add_argument("--workers", type=int, default=None, help="evaluations at once, each in its own process")
-    p.add_argument("--device", default=None, help="evaluate on this device ('auto', 'cpu', 'cuda', 'cuda:N')")
-    p.add_argument("--no-report", action="store_true")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars, the evaluations' included")
+    _add_evaluation_args(p)
     args = p.parse_args(argv)
-    if args.no_progress:
-        _silence_progress_bars()
-    try:
-        grid, runs = _selected_runs(args.grid, args.only, args.device)
-        results_dir = _existing_results_dir(args.results_root, grid)
-    except (GridError, DeviceError) as e:
-        print(f"error: {e}", file=sys.stderr)
+    selected = _evaluated_runs(args)
+    if selected is None:
         return 2
+    grid, runs, results_dir = selected
 
     from gap_rl.grid.episodes import EpisodeError
     from gap_rl.grid.launchers import make_launcher
@@ -223,11 +246,7 @@ def more_episodes_main(argv: list[str] | None = None) -> int:
     failed = [r for r in records if r["status"] != "ok"]
     for r in records:
         print(f"  {r['run_id']}: " + (r["file"] if r["status"] == "ok" else f"FAILED {r.get('error', '')[:500]}"))
-    if not args.no_report:
-        from gap_rl.grid.report import make_report
-
-        make_report(results_dir)
-        print(f"report: {results_dir / 'report' / 'report.md'}")
+    _report_unless_told_not_to(args, results_dir)
     return 1 if failed else 0
 
 
@@ -239,20 +258,12 @@ def stage_eval_main(argv: list[str] | None = None) -> int:
                     "with the run's settings, and gains the stages only if every episode's success and length "
                     "come out as recorded (gap_rl.grid.stage_records). Resumable; then report.")
     _add_selection_args(p)
-    p.add_argument("--workers", type=int, default=None, help="evaluations at once, each in its own process")
-    p.add_argument("--device", default="cpu", help="evaluate on this device ('auto', 'cpu', 'cuda', 'cuda:N')")
-    p.add_argument("--no-report", action="store_true")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars, the evaluations' included")
+    _add_evaluation_args(p)
     args = p.parse_args(argv)
-    if args.no_progress:
-        _silence_progress_bars()
-    try:
-        grid, runs = _selected_runs(args.grid, args.only)
-        results_dir = _existing_results_dir(args.results_root, grid)
-        device = check_device_name(args.device)
-    except (GridError, DeviceError) as e:
-        print(f"error: {e}", file=sys.stderr)
+    selected = _evaluated_runs(args)
+    if selected is None:
         return 2
+    grid, runs, results_dir = selected
 
     from gap_rl.grid.launchers import make_launcher, run_all
     from gap_rl.grid.runner import run_status
@@ -263,7 +274,7 @@ def stage_eval_main(argv: list[str] | None = None) -> int:
         if run_status(run, results_dir) != "done":
             print(f"  not finished, skipped: {run.id}")
             continue
-        calls += [(run.id, (run.config, str(results_dir / run.id), str(record), str(policy), device))
+        calls += [(run.id, (run.config, str(results_dir / run.id), str(record), str(policy)))
                   for record, policy in evaluations_without_stages(results_dir / run.id)]
     print(f"grid {grid.name}: {len(calls)} evaluation record(s) to give stages")
     done = run_all(calls, add_stages, make_launcher("local", workers=args.workers), desc="stages",
@@ -276,11 +287,7 @@ def stage_eval_main(argv: list[str] | None = None) -> int:
         else:
             detail = f"FAILED {r.get('error', '')[:500]}"
         print(f"  {run_id} {Path(r['record']).name}: {detail}")
-    if not args.no_report:
-        from gap_rl.grid.report import make_report
-
-        make_report(results_dir)
-        print(f"report: {results_dir / 'report' / 'report.md'}")
+    _report_unless_told_not_to(args, results_dir)
     return 0 if all(r["status"] == "ok" for _, r in done) else 1
 
 

@@ -75,10 +75,11 @@ def _rerun_path(record: Path, run_dir: Path) -> Path:
     return run_dir / RERUN_DIR / "__".join(record.relative_to(run_dir).parts)
 
 
-def add_stages(cfg: dict, run_dir: str, record: str, policy_dir: str, device: str = "cpu") -> dict:
+def add_stages(cfg: dict, run_dir: str, record: str, policy_dir: str) -> dict:
     """Rerun the evaluation in ``record`` (a file in ``run_dir``) and add its stages (see
     the module docstring); a launcher task: ``{"record", "status": "ok" | "mismatch" |
-    "failed", ...}``, never raises."""
+    "failed", ...}``, never raises. It runs on the run config's ``device``."""
+    from gap_rl.devices import resolve_device
     from gap_rl.experiment import evaluate_once, with_defaults
 
     run_dir, record, out = Path(run_dir), Path(record), {"record": str(record)}
@@ -89,7 +90,8 @@ def add_stages(cfg: dict, run_dir: str, record: str, policy_dir: str, device: st
             raise ValueError(f"{record}: expected consecutive 'seeds', got {seeds[:5]}...")
         rerun_file = _rerun_path(record, run_dir)
         rerun_file.parent.mkdir(exist_ok=True)
-        new = evaluate_once(with_defaults(cfg), Path(policy_dir), rerun_file, device=device,
+        cfg = with_defaults(cfg)
+        new = evaluate_once(cfg, Path(policy_dir), rerun_file, device=resolve_device(cfg["device"]),
                             episodes=len(seeds), seed=seeds[0])
         same = {k: new.get(k) == old.get(k) for k in ("seeds", "episode_success", "episode_lengths")}
         if not all(same.values()):
