@@ -104,3 +104,27 @@ def test_a_record_without_consecutive_seeds_is_reported_not_raised(tmp_path):
     atomic_write_json(run_dir / "eval.json", {**record, "seeds": [100, 102]})
     out = add_stages(cfg, str(run_dir), str(run_dir / "eval.json"), str(run_dir / "policy"))
     assert out["status"] == "failed" and "consecutive 'seeds'" in out["error"]
+
+
+def _staged_run(root: Path, method: str, stages: list[list[bool]]) -> None:
+    cfg = run_config(method)
+    run = grid_run(cfg)
+    success = [False] * len(stages)
+    record = {**evaluation_record(run.id, 100, success), "stage_names": NAMES, "episode_stages": stages,
+              "stage_counts": {n: sum(s[k] for s in stages) for k, n in enumerate(NAMES)}}
+    atomic_write_json(root / run.id / "eval.json", record)
+    atomic_write_json(root / run.id / "result.json", {
+        "status": "ok", "run_id": run.id, "config": cfg, "config_hash": run.hash, "success_rate": 0.0,
+        "metrics": {"success_rate": 0.0, "evaluation": record, "provenance": {"pretrained": True}}})
+
+
+def test_the_report_compares_two_methods_stage_by_stage_on_their_shared_episodes(tmp_path):
+    _staged_run(tmp_path, "gap", [[True, True, False], [True, False, False], [True, False, False], [False] * 3])
+    _staged_run(tmp_path, "ss", [[True, False, False], [False] * 3, [False] * 3, [False] * 3])
+    make_report(tmp_path, plots=False)
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert "### Differences in stages reached" in text
+    lines = {line.split("`")[1]: line for line in text.splitlines() if " − " in line and "| `can_" in line}
+    assert sorted(lines) == NAMES
+    assert "| +0.500 |" in lines["can_grasped"] and "| +0.250 |" in lines["can_lifted"]
+    assert "| +0.000 |" in lines["can_over_goal"] and lines["can_grasped"].endswith("| yes |")

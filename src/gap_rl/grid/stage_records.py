@@ -50,8 +50,8 @@ def evaluations_without_stages(run_dir: Path) -> list[tuple[Path, Path]]:
 
 def staged_evaluations(run_dir: Path) -> list[dict]:
     """Stages reached per evaluated policy of ``run_dir``: ``[{"step": snapshot step, or
-    None for the final policy, "episodes", "stage_names", "stage_counts"}]``, the final
-    policy's records pooled; only records with stages count."""
+    None for the final policy, "episodes", "stage_names", "stage_counts", "episode_stages",
+    "seeds"}]``, the final policy's records pooled; only records with stages count."""
     pooled: dict = {}
     for record in _evaluation_records(Path(run_dir)):
         rec = json.loads(record.read_text())
@@ -59,11 +59,14 @@ def staged_evaluations(run_dir: Path) -> list[dict]:
             continue
         step = int(record.stem.removeprefix("eval_step_")) if record.name.startswith("eval_step_") else None
         row = pooled.setdefault(step, {"step": step, "episodes": 0, "stage_names": rec["stage_names"],
-                                       "stage_counts": dict.fromkeys(rec["stage_names"], 0)})
+                                       "stage_counts": dict.fromkeys(rec["stage_names"], 0),
+                                       "episode_stages": [], "seeds": []})
         if rec["stage_names"] != row["stage_names"]:
             raise ValueError(f"{record}: stages {rec['stage_names']} differ from the run's other records' "
                              f"{row['stage_names']}")
         row["episodes"] += len(rec["episode_stages"])
+        row["episode_stages"] += rec["episode_stages"]
+        row["seeds"] += rec["seeds"]
         for name in row["stage_names"]:
             row["stage_counts"][name] += int(rec["stage_counts"][name])
     return list(pooled.values())

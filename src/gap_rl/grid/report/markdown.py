@@ -8,7 +8,7 @@ from collections import defaultdict
 from gap_rl.grid.report.loading import Results
 from gap_rl.grid.report.tables import (
     RANDOM_BANNER, TASK_NAMES, Cell, _cell_text, _expected_seeds, _flat, _ms, _row_sort_key, backbone_description,
-    base_label, curve_rows, difference_rows, interval_rows, row_label, row_paths, stage_rows,
+    base_label, curve_rows, difference_rows, interval_rows, row_label, row_paths, stage_difference_rows, stage_rows,
 )
 
 
@@ -251,5 +251,16 @@ def _md_stages(results, banner) -> list[str]:
             step = "–" if r["step"] is None else f"{r['step']:,}"
             cells = " | ".join(f"{k}/{r['episodes']} [{lo:.2f}, {hi:.2f}]" for _, k, lo, hi in r["stages"])
             out.append(f"| {task} | {r['num_demos']} | {r['label']} | {r['seed']} | {step} | {r['episodes']} | {cells} |")
+        out.append("")
+    diffs = stage_difference_rows(results)
+    if diffs:
+        out += ["### Differences in stages reached", "",
+                "Share of episodes that reached the stage, method − reference (the pairs of the success "
+                f"differences), {diffs[0]['draws']:,} bootstrap draws, 95% percentile interval.", "",
+                "| Task | N | training steps | Method − reference | stage | difference | 95% interval | paired |",
+                "|---|---|---|---|---|---|---|---|"]
+        out += [f"| {d['task']} | {d['num_demos']} | {'–' if d['step'] is None else format(d['step'], ',')} | "
+                f"{d['label']} − {d['reference']} | `{d['stage']}` | {d['difference']:+.3f} | "
+                f"[{d['low']:+.3f}, {d['high']:+.3f}] | {'yes' if d['paired'] else 'no'} |" for d in diffs]
         out.append("")
     return out

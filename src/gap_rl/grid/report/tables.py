@@ -386,6 +386,32 @@ def stage_rows(results: list[dict]) -> list[dict]:
             stages = [(name, ev["stage_counts"][name], *wilson_interval(ev["stage_counts"][name], n))
                       for name in ev["stage_names"]]
             out.append({"task": cfg["task"], "num_demos": cfg["num_demos"], "label": row_label(cfg, paths),
-                        "seed": cfg.get("seed"), "step": step, "final": ev["step"] is None, "episodes": n,
-                        "stages": stages})
+                        "method": cfg.get("method"), "seed": cfg.get("seed"), "step": step,
+                        "final": ev["step"] is None, "episodes": n, "stages": stages,
+                        "episode_stages": ev["episode_stages"], "episode_seeds": ev["seeds"]})
+    return out
+
+
+def stage_difference_rows(results: list[dict]) -> list[dict]:
+    """Per stage, the share of episodes that reached it for a method minus its reference
+    (the pairs of :func:`comparisons`), per task, demo count and training steps, with a
+    95% two-level bootstrap interval (paired when both share training seeds and episodes).
+    A pair is skipped where either method has several rows (variants) or no such point."""
+    groups: dict[tuple, dict[str, list[dict]]] = defaultdict(lambda: defaultdict(list))
+    for r in stage_rows(results):
+        groups[(r["task"], r["num_demos"], r["step"])][r["method"]].append(r)
+    out = []
+    for (task, n, step), by_method in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2] or 0)):
+        for method, reference in comparisons(by_method):
+            a, b = by_method[method], by_method[reference]
+            if len({r["label"] for r in a}) != 1 or len({r["label"] for r in b}) != 1:
+                continue
+            a, b = sorted(a, key=lambda r: str(r["seed"])), sorted(b, key=lambda r: str(r["seed"]))
+            paired = ([r["seed"] for r in a] == [r["seed"] for r in b]
+                      and all(x["episode_seeds"] == y["episode_seeds"] for x, y in zip(a, b)))
+            for k, (name, *_) in enumerate(a[0]["stages"]):
+                flags = [[[bool(e[k]) for e in r["episode_stages"]] for r in rows] for rows in (a, b)]
+                diff = bootstrap_difference(*flags, paired=paired)
+                out.append({"task": task, "num_demos": n, "step": step, "label": a[0]["label"],
+                            "reference": b[0]["label"], "stage": name, **diff})
     return out
