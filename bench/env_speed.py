@@ -20,7 +20,6 @@ from torchrl.envs.utils import step_mdp
 
 from gap_rl.envs import make_env
 from gap_rl.envs.experts import make_expert, run_episode
-from gap_rl.envs.stages import stage_flags
 
 
 def speed(task, image_size, masks, steps):
@@ -71,7 +70,7 @@ def success(task, seeds, image_size):
         lengths.append(int(traj.shape[0]))
         line = dict(task=task, seed=s, success=ok, steps=lengths[-1])
         if env.stage_names:
-            reached.append(dict(zip(env.stage_names, stage_flags(traj["next"][-1], env.stage_names).tolist())))
+            reached.append(env.stages_reached)
             line["reached"] = [k for k, v in reached[-1].items() if v]
         print(json.dumps(line), flush=True)
     env.close()

@@ -58,17 +58,17 @@ def staged_evaluations(run_dir: Path) -> list[dict]:
         if "stage_counts" not in rec:
             continue
         step = int(record.stem.removeprefix("eval_step_")) if record.name.startswith("eval_step_") else None
-        row = pooled.setdefault(step, {"step": step, "episodes": 0, "stage_names": rec["stage_names"],
-                                       "stage_counts": dict.fromkeys(rec["stage_names"], 0),
-                                       "episode_stages": [], "seeds": []})
+        row = pooled.setdefault(step, {"step": step, "stage_names": rec["stage_names"], "episode_stages": [],
+                                       "seeds": []})
         if rec["stage_names"] != row["stage_names"]:
             raise ValueError(f"{record}: stages {rec['stage_names']} differ from the run's other records' "
                              f"{row['stage_names']}")
-        row["episodes"] += len(rec["episode_stages"])
         row["episode_stages"] += rec["episode_stages"]
         row["seeds"] += rec["seeds"]
-        for name in row["stage_names"]:
-            row["stage_counts"][name] += int(rec["stage_counts"][name])
+    for row in pooled.values():  # the counts of the pooled episodes
+        row["episodes"] = len(row["episode_stages"])
+        row["stage_counts"] = {name: sum(bool(e[k]) for e in row["episode_stages"])
+                               for k, name in enumerate(row["stage_names"])}
     return list(pooled.values())
 
 

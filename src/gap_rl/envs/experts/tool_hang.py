@@ -144,7 +144,6 @@ class ToolHangExpert(_RobosuiteWaypointExpert):
         self._base_g = rs.obj_geom_id["stand_base"]
         self._wall_g = [rs.obj_geom_id[f"stand_wall_{i}"] for i in range(4)]
         self._wall_half_h = float(m.geom_size[self._wall_g[0]][2])
-        self.table_z = float(rs.table_offset[2])
         self._integ = np.zeros(3)
         self._last_gripper = OPEN
         self._thread_tries = 0
