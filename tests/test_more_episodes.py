@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,7 @@ from _run_records import evaluation_record as _evaluation
 from _run_records import grid_run
 from _run_records import run_config as _cfg
 
+import gap_rl.grid.cli as grid_cli
 from gap_rl.atomic import atomic_write_json
 from gap_rl.grid.cli import more_episodes_main
 from gap_rl.grid.episodes import EpisodeError, more_episodes_path, next_seed, pooled_episodes
@@ -172,6 +174,30 @@ def test_evaluate_more_episodes_continues_after_the_last_evaluated_seed(tmp_path
         experiment.evaluate_more_episodes(_cfg("ss"), tmp_path / "no-such-run", 3)
     with pytest.raises(ValueError, match="expected a positive count, got 0"):
         experiment.evaluate_more_episodes(run.config, tmp_path / run.id, 0)
+
+
+@pytest.mark.parametrize("before", [None, "0"])
+def test_no_progress_lasts_for_the_command_only(tmp_path, monkeypatch, before):
+    """An in-process call with --no-progress must not silence the bars of whatever the
+    caller runs next (it used to leave TQDM_DISABLE=1 behind, and later subprocesses of the
+    same pytest process drew no stage bars)."""
+    if before is None:
+        monkeypatch.delenv("TQDM_DISABLE", raising=False)
+    else:
+        monkeypatch.setenv("TQDM_DISABLE", before)
+    seen = []
+    real = grid_cli._silence_progress_bars
+
+    def spy():
+        real()
+        seen.append(os.environ.get("TQDM_DISABLE"))
+
+    monkeypatch.setattr(grid_cli, "_silence_progress_bars", spy)
+    (tmp_path / "smoke").mkdir()
+    assert more_episodes_main(["--grid", "smoke", "--total", "0", "--results-root", str(tmp_path),
+                               "--no-progress", "--no-report"]) == 2
+    assert seen == ["1"]  # silenced while the command ran
+    assert os.environ.get("TQDM_DISABLE") == before
 
 
 def test_cli_names_a_grid_that_has_not_run_and_writes_no_report(tmp_path, capsys):

@@ -4,6 +4,7 @@ bench/export_runs.py."""
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 from pathlib import Path
@@ -57,9 +58,28 @@ def _silence_progress_bars() -> None:
 
     tqdm reads ``TQDM_DISABLE``, in this process and in the local worker processes started after it
     (their interleaved bars are what makes a two-worker log unreadable); Ray workers keep their own
-    environment.
+    environment. It lasts for the command only (:func:`_command`).
     """
     os.environ["TQDM_DISABLE"] = "1"
+
+
+def _command(main):
+    """A command line that leaves ``TQDM_DISABLE`` as it found it, so that calling it in-process
+    (a notebook, a test) with ``--no-progress`` does not silence every later bar of that process
+    and of the subprocesses it starts afterwards."""
+
+    @functools.wraps(main)
+    def command(argv: list[str] | None = None) -> int:
+        before = os.environ.get("TQDM_DISABLE")
+        try:
+            return main(argv)
+        finally:
+            if before is None:
+                os.environ.pop("TQDM_DISABLE", None)
+            else:
+                os.environ["TQDM_DISABLE"] = before
+
+    return command
 
 
 def _add_evaluation_args(p: argparse.ArgumentParser) -> None:
@@ -116,6 +136,7 @@ def _existing_results_dir(results_root: Path, grid) -> Path:
     return folder
 
 
+@_command
 def run_main(argv: list[str] | None = None) -> int:
     args = _run_parser().parse_args(argv)
     if args.no_progress:
@@ -212,6 +233,7 @@ def report_main(argv: list[str] | None = None) -> int:
     return 0
 
 
+@_command
 def more_episodes_main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="bench/more_episodes.py",
@@ -250,6 +272,7 @@ def more_episodes_main(argv: list[str] | None = None) -> int:
     return 1 if failed else 0
 
 
+@_command
 def stage_eval_main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="bench/stage_eval.py",
