@@ -1,5 +1,6 @@
 """Command lines behind bench/run.py, bench/report.py, bench/more_episodes.py, bench/stage_eval.py and
-bench/export_runs.py."""
+bench/export_runs.py and
+bench/compare_runs.py."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ from gap_rl.grid.api import ApiUnavailable, load_api, real_api_available
 from gap_rl.devices import DeviceError, check_device_name
 from gap_rl.grid.spec import GridError, filter_runs, keys_no_run_sets, load_grid, parse_filters, with_where
 
-__all__ = ["run_main", "report_main", "more_episodes_main", "stage_eval_main", "export_runs_main"]
+__all__ = ["run_main", "report_main", "more_episodes_main", "stage_eval_main", "export_runs_main",
+           "compare_runs_main"]
 
 
 def _add_selection_args(p: argparse.ArgumentParser) -> None:
@@ -339,3 +341,29 @@ def export_runs_main(argv: list[str] | None = None) -> int:
     print(f"grid {grid.name}: {len(summary.exported)} run(s) exported to {args.to}, "
           f"{len(summary.unfinished)} not finished")
     return 0
+
+
+def compare_runs_main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="bench/compare_runs.py",
+        description="Check that two runs agree where they overlap (gap_rl.grid.compare): training demos, "
+                    "initial adapter, the training loss at every step both logged, and every episode of the "
+                    "evaluations at the training steps both evaluated on the same seeds. Exit status 1 when "
+                    "anything differs.")
+    p.add_argument("run_a", type=Path, help="a run folder (results/<grid>/<run id>, or an exported one)")
+    p.add_argument("run_b", type=Path)
+    args = p.parse_args(argv)
+    from gap_rl.grid.compare import compare_runs
+
+    try:
+        checks = compare_runs(args.run_a, args.run_b)
+    except (FileNotFoundError, ValueError, KeyError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    width = max(len(c.name) for c in checks)
+    for c in checks:
+        print(f"{c.name:<{width}}  {c.status:<11}  {c.detail}")
+    differing = [c for c in checks if c.status == "differs"]
+    print(f"{len(checks) - len(differing)} of {len(checks)} checks without a difference"
+          + (f"; differs: {', '.join(c.name for c in differing)}" if differing else ""))
+    return 1 if differing else 0

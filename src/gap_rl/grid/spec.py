@@ -42,6 +42,7 @@ __all__ = [
     "REPO_ROOT",
     "canonical_json",
     "config_hash",
+    "dotted_paths",
     "deep_merge",
     "expand_grid",
     "find_grid_file",
@@ -152,6 +153,17 @@ def _same(a, b) -> bool:
     if isinstance(a, bool) or isinstance(b, bool):
         return a is b
     return a == b
+
+
+def dotted_paths(cfg: dict, prefix: str = "") -> dict:
+    """A run config as ``{"train.steps": 8000, ...}``: every leaf under its dotted path."""
+    out = {}
+    for k, v in cfg.items():
+        if isinstance(v, dict) and v:
+            out.update(dotted_paths(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
 
 
 def _flatten(d: dict, prefix: str = "") -> dict:

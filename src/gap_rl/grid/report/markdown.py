@@ -6,8 +6,9 @@ import math
 from collections import defaultdict
 
 from gap_rl.grid.report.loading import Results
+from gap_rl.grid.spec import dotted_paths
 from gap_rl.grid.report.tables import (
-    RANDOM_BANNER, TASK_NAMES, Cell, _cell_text, _expected_seeds, _flat, _ms, _row_sort_key, backbone_description,
+    RANDOM_BANNER, TASK_NAMES, Cell, _cell_text, _expected_seeds, _ms, _row_sort_key, backbone_description,
     base_label, curve_rows, difference_rows, interval_rows, row_label, row_paths, stage_difference_rows, stage_rows,
 )
 
@@ -116,7 +117,7 @@ def _kp_metrics(results):
             continue
         cfg = r["config"]
         key = (cfg["task"], row_label(cfg, paths), cfg["num_demos"])
-        for name, v in _flat(km).items():
+        for name, v in dotted_paths(km).items():
             if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
                 if name not in cols:
                     cols.append(name)

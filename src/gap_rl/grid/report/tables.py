@@ -14,7 +14,7 @@ from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 
 from gap_rl.grid.episodes import evaluated_episodes
-from gap_rl.grid.spec import canonical_json, get_path, matches
+from gap_rl.grid.spec import canonical_json, dotted_paths, get_path, matches
 from gap_rl.grid.stats import bootstrap_difference, wilson_interval
 from gap_rl.methods import METHODS
 
@@ -34,16 +34,6 @@ NOT_ROW_PATHS = {"task", "num_demos", "seed", "eval.seed", "data.total_demos"}
 TERM_ABBR = {"center": "cen", "spread": "spr", "div": "div"}
 
 
-def _flat(cfg: dict, prefix="") -> dict:
-    out = {}
-    for k, v in cfg.items():
-        if isinstance(v, dict) and v:
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
 def _key(v) -> str:
     if isinstance(v, list) and all(isinstance(x, str) for x in v):
         v = sorted(v)
@@ -57,7 +47,7 @@ def row_paths(results: list[dict]) -> list[str]:
     for r in results:
         cfg = r["config"]
         cell = (cfg.get("task"), cfg.get("num_demos"))
-        flat = _flat(cfg)
+        flat = dotted_paths(cfg)
         for p, v in flat.items():
             if p not in order:
                 order.append(p)

@@ -1,0 +1,154 @@
+"""Do two runs agree where they overlap? (``bench/compare_runs.py``)
+
+Training is seeded, so two runs of one config, or two runs of one schedule where one
+stops earlier (``tool_hang_curve``'s 8,000 steps and ``tool_hang_16k``'s first 8,000),
+should share their training demos, their initial adapter, their training loss at every
+logged step and, at every step both evaluated on the same seeds, every episode. This
+compares what two run folders (``results/<grid>/<id>`` or an export of one) both hold,
+finished or not: a run still training is compared on its snapshots and logged loss so far.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from gap_rl.grid.spec import dotted_paths
+
+__all__ = ["Check", "RunRecords", "compare_runs", "read_run"]
+
+#: where a run folder keeps its training loss: a results folder, then an export
+_LOSS_FILES = ("train/scalars/policy/loss.csv", "scalars/policy/loss.csv")
+#: config paths that say where a run stops and what it snapshots, not what it trains
+SCHEDULE_LENGTH_PATHS = ("train.steps", "train.snapshot_at", "train.checkpoint_every")
+#: what the episodes of two evaluations on the same seeds are compared on
+EPISODE_FIELDS = ("episode_success", "episode_lengths", "episode_stages")
+
+
+@dataclass(frozen=True)
+class Check:
+    """One comparison: ``status`` is ``"same"``, ``"differs"`` or ``"not in both"``."""
+    name: str
+    status: str
+    detail: str
+
+
+@dataclass
+class RunRecords:
+    folder: Path
+    config: dict
+    result: dict | None
+    loss: dict[int, float]
+    evaluations: dict[int, tuple[Path, dict]]  # training step -> (record file, record)
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not valid JSON ({e})") from None
+
+
+def _read_loss(folder: Path) -> dict[int, float]:
+    for name in _LOSS_FILES:
+        path = folder / name
+        if path.is_file():
+            with path.open() as f:
+                rows = [r for r in csv.reader(f) if r]
+            try:
+                return {int(step): float(value) for step, value in rows}
+            except ValueError:
+                raise ValueError(f"{path}: expected rows 'step,loss'") from None
+    return {}
+
+
+def read_run(folder: Path) -> RunRecords:
+    """A run folder's records; ``config.json`` is required, the rest is read where present."""
+    folder = Path(folder)
+    if not (folder / "config.json").is_file():
+        raise FileNotFoundError(f"{folder}: no config.json; expected a run folder (results/<grid>/<run id>)")
+    config = _read_json(folder / "config.json")["config"]
+    result = _read_json(folder / "result.json") if (folder / "result.json").is_file() else None
+    evaluations = {int(p.stem.removeprefix("eval_step_")): (p, _read_json(p))
+                   for p in sorted(folder.glob("eval_step_*.json"))}
+    if (folder / "eval.json").is_file():
+        evaluations[int(config["train"]["steps"])] = (folder / "eval.json", _read_json(folder / "eval.json"))
+    return RunRecords(folder, config, result, _read_loss(folder), evaluations)
+
+
+def _short(digest: str | None) -> str:
+    return digest[:8] if digest else "none"
+
+
+def _config_check(a: RunRecords, b: RunRecords) -> Check:
+    fa, fb = dotted_paths(a.config), dotted_paths(b.config)
+    differing = sorted(k for k in set(fa) | set(fb) if fa.get(k, "(unset)") != fb.get(k, "(unset)"))
+    trajectory = [k for k in differing if k not in SCHEDULE_LENGTH_PATHS]
+    listed = "; ".join(f"{k}: {fa.get(k, '(unset)')} against {fb.get(k, '(unset)')}" for k in differing)
+    if trajectory:
+        return Check("config", "differs", listed)
+    return Check("config", "same", "identical" if not differing else
+                 f"the same training, to different lengths ({listed})")
+
+
+def _provenance_checks(a: RunRecords, b: RunRecords) -> list[Check]:
+    """Training demos and initial adapter, from the finished runs' results."""
+    if a.result is None or b.result is None:
+        unfinished = ", ".join(str(r.folder) for r in (a, b) if r.result is None)
+        return [Check(name, "not in both", f"no result.json yet in {unfinished}")
+                for name in ("training demos", "initial adapter")]
+    checks = []
+    for name, path in (("training demos", ("demos", "content_sha256")), ("initial adapter", ("init", "weights_sha256"))):
+        da, db = (r.result.get("metrics", {}).get(path[0], {}).get(path[1]) for r in (a, b))
+        if da is None and db is None:
+            checks.append(Check(name, "same", "none in either (no pre-trained init)"))
+        elif da == db:
+            checks.append(Check(name, "same", f"{path[1]} {_short(da)}"))
+        else:
+            checks.append(Check(name, "differs", f"{path[1]} {_short(da)} against {_short(db)}"))
+    return checks
+
+
+def _loss_check(a: RunRecords, b: RunRecords) -> Check:
+    shared = sorted(set(a.loss) & set(b.loss))
+    if not shared:
+        return Check("training loss", "not in both", "no logged step in common")
+    differing = [s for s in shared if a.loss[s] != b.loss[s]]
+    span = f"steps {shared[0]}-{shared[-1]}"
+    if not differing:
+        return Check("training loss", "same", f"equal at all {len(shared)} shared logged steps ({span})")
+    worst = max(differing, key=lambda s: abs(a.loss[s] - b.loss[s]))
+    return Check("training loss", "differs",
+                 f"{len(differing)} of {len(shared)} shared logged steps differ ({span}); first at step "
+                 f"{differing[0]}, largest at step {worst}: {a.loss[worst]:.6g} against {b.loss[worst]:.6g}")
+
+
+def _evaluation_check(step: int, ra: dict, rb: dict) -> Check:
+    name = f"evaluation at step {step}"
+    if ra.get("seeds") != rb.get("seeds"):
+        return Check(name, "not in both", "evaluated on different seeds")
+    n = len(ra.get("seeds") or [])
+    fields = [f for f in EPISODE_FIELDS if f in ra and f in rb]
+    differing = {f: sum(x != y for x, y in zip(ra[f], rb[f])) for f in fields}
+    seeds = ra["seeds"]
+    where = f"{n} episodes (seeds {seeds[0]}-{seeds[-1]})" if n else "no episodes"
+    compared = ", ".join(f.removeprefix("episode_") for f in fields)
+    if any(differing.values()):
+        what = "; ".join(f"{f.removeprefix('episode_')} of {k}" for f, k in differing.items() if k)
+        return Check(name, "differs", f"{where}: {what} episode(s) differ "
+                                      f"({ra.get('successes')} against {rb.get('successes')} successes)")
+    return Check(name, "same", f"{where}: {compared} equal ({ra.get('successes')} successes)")
+
+
+def compare_runs(a: Path, b: Path) -> list[Check]:
+    """Every comparison of two run folders, config and provenance first, then the loss, then the
+    evaluations at the training steps both evaluated."""
+    ra, rb = read_run(a), read_run(b)
+    checks = [_config_check(ra, rb), *_provenance_checks(ra, rb), _loss_check(ra, rb)]
+    shared = sorted(set(ra.evaluations) & set(rb.evaluations))
+    checks += [_evaluation_check(s, ra.evaluations[s][1], rb.evaluations[s][1]) for s in shared]
+    if not shared:
+        checks.append(Check("evaluations", "not in both", "no training step evaluated in both"))
+    return checks
