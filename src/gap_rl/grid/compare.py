@@ -127,13 +127,14 @@ def _loss_check(a: RunRecords, b: RunRecords) -> Check:
 
 def _evaluation_check(step: int, ra: dict, rb: dict) -> Check:
     name = f"evaluation at step {step}"
-    if ra.get("seeds") != rb.get("seeds"):
+    seeds = ra.get("seeds")
+    if not seeds or not rb.get("seeds"):
+        return Check(name, "not in both", "a record without its episodes' seeds")
+    if seeds != rb["seeds"]:
         return Check(name, "not in both", "evaluated on different seeds")
-    n = len(ra.get("seeds") or [])
     fields = [f for f in EPISODE_FIELDS if f in ra and f in rb]
     differing = {f: sum(x != y for x, y in zip(ra[f], rb[f])) for f in fields}
-    seeds = ra["seeds"]
-    where = f"{n} episodes (seeds {seeds[0]}-{seeds[-1]})" if n else "no episodes"
+    where = f"{len(seeds)} episodes (seeds {seeds[0]}-{seeds[-1]})"
     compared = ", ".join(f.removeprefix("episode_") for f in fields)
     if any(differing.values()):
         what = "; ".join(f"{f.removeprefix('episode_')} of {k}" for f, k in differing.items() if k)
