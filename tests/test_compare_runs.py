@@ -98,3 +98,9 @@ def test_a_folder_that_is_not_a_run_is_refused_by_name(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert compare_runs_main([str(a), str(tmp_path / "empty")]) == 2
     assert f"{tmp_path / 'empty'}: no config.json" in capsys.readouterr().err
+    b = _run_folder(tmp_path, "b", 8, evals={8: FINAL}, finished=True)
+    config = json.loads((b / "config.json").read_text())
+    del config["config"]["train"]["steps"]
+    (b / "config.json").write_text(json.dumps(config))  # and its result.json records no training steps
+    assert compare_runs_main([str(a), str(b)]) == 2
+    assert f"{b / 'eval.json'}: the run's training steps are not recorded" in capsys.readouterr().err

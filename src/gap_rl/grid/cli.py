@@ -1,6 +1,5 @@
-"""Command lines behind bench/run.py, bench/report.py, bench/more_episodes.py, bench/stage_eval.py and
-bench/export_runs.py and
-bench/compare_runs.py."""
+"""Command lines behind bench/run.py, bench/report.py, bench/more_episodes.py, bench/stage_eval.py,
+bench/export_runs.py and bench/compare_runs.py."""
 
 from __future__ import annotations
 

@@ -74,7 +74,12 @@ def read_run(folder: Path) -> RunRecords:
     evaluations = {int(p.stem.removeprefix("eval_step_")): (p, _read_json(p))
                    for p in sorted(folder.glob("eval_step_*.json"))}
     if (folder / "eval.json").is_file():
-        evaluations[int(config["train"]["steps"])] = (folder / "eval.json", _read_json(folder / "eval.json"))
+        trained = ((result or {}).get("metrics", {}).get("training") or {}).get("steps")
+        steps = trained if trained is not None else (config.get("train") or {}).get("steps")
+        if steps is None:
+            raise ValueError(f"{folder / 'eval.json'}: the run's training steps are not recorded (expected "
+                             f"result.json metrics.training.steps or config.json train.steps)")
+        evaluations[int(steps)] = (folder / "eval.json", _read_json(folder / "eval.json"))
     return RunRecords(folder, config, result, _read_loss(folder), evaluations)
 
 
