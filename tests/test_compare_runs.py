@@ -104,3 +104,11 @@ def test_a_folder_that_is_not_a_run_is_refused_by_name(tmp_path, capsys):
     (b / "config.json").write_text(json.dumps(config))  # and its result.json records no training steps
     assert compare_runs_main([str(a), str(b)]) == 2
     assert f"{b / 'eval.json'}: the run's training steps are not recorded" in capsys.readouterr().err
+
+
+def test_a_run_without_a_loss_log_is_named(tmp_path):
+    a = _run_folder(tmp_path, "a", 8)
+    b = _run_folder(tmp_path, "b", 8)
+    (b / "train" / "scalars" / "policy" / "loss.csv").unlink()
+    loss = next(c for c in compare_runs(a, b) if c.name == "training loss")
+    assert loss.status == "not in both" and str(b) in loss.detail and str(a) not in loss.detail.replace(str(b), "")

@@ -117,6 +117,10 @@ def _provenance_checks(a: RunRecords, b: RunRecords) -> list[Check]:
 
 
 def _loss_check(a: RunRecords, b: RunRecords) -> Check:
+    without = [str(r.folder) for r in (a, b) if not r.loss]
+    if without:
+        return Check("training loss", "not in both", f"no training loss log ({', '.join(_LOSS_FILES)}) in "
+                                                     f"{', '.join(dict.fromkeys(without))}")
     shared = sorted(set(a.loss) & set(b.loss))
     if not shared:
         return Check("training loss", "not in both", "no logged step in common")
