@@ -15,6 +15,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from gap_rl.grid.episodes import snapshot_step
 from gap_rl.grid.spec import dotted_paths
 
 __all__ = ["Check", "RunRecords", "compare_runs", "read_run"]
@@ -71,8 +72,7 @@ def read_run(folder: Path) -> RunRecords:
         raise FileNotFoundError(f"{folder}: no config.json; expected a run folder (results/<grid>/<run id>)")
     config = _read_json(folder / "config.json")["config"]
     result = _read_json(folder / "result.json") if (folder / "result.json").is_file() else None
-    evaluations = {int(p.stem.removeprefix("eval_step_")): (p, _read_json(p))
-                   for p in sorted(folder.glob("eval_step_*.json"))}
+    evaluations = {snapshot_step(p): (p, _read_json(p)) for p in sorted(folder.glob("eval_step_*.json"))}
     if (folder / "eval.json").is_file():
         trained = ((result or {}).get("metrics", {}).get("training") or {}).get("steps")
         steps = trained if trained is not None else (config.get("train") or {}).get("steps")

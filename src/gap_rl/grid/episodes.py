@@ -16,11 +16,18 @@ from pathlib import Path
 MORE_EPISODES_DIR = "more_episodes"
 
 __all__ = ["MORE_EPISODES_DIR", "EpisodeError", "evaluated_episodes", "more_episode_files", "more_episodes_path",
-           "next_seed", "pooled_episodes"]
+           "next_seed", "pooled_episodes", "snapshot_step"]
 
 
 class EpisodeError(ValueError):
     """An added evaluation that does not belong to its run or repeats its episodes."""
+
+
+def snapshot_step(record: Path) -> int | None:
+    """The training step of an EMA snapshot's evaluation record (``eval_step_<step>.json``, as
+    :mod:`gap_rl.experiment` names it); None for any other record."""
+    name = Path(record).name
+    return int(name.removeprefix("eval_step_").removesuffix(".json")) if name.startswith("eval_step_") else None
 
 
 def more_episode_files(run_dir: Path) -> list[Path]:

@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 
 from gap_rl.atomic import atomic_write_json
-from gap_rl.grid.episodes import more_episode_files
+from gap_rl.grid.episodes import more_episode_files, snapshot_step
 
 __all__ = ["add_stages", "evaluations_without_stages", "staged_evaluations"]
 
@@ -29,9 +29,8 @@ RERUN_DIR = "stage_reruns"
 
 def _policy_of(record: Path, run_dir: Path) -> Path:
     """The policy folder that ``record`` evaluated."""
-    if record.name.startswith("eval_step_"):
-        return run_dir / "snapshots" / f"policy_{record.stem.removeprefix('eval_step_')}"
-    return run_dir / "policy"
+    step = snapshot_step(record)
+    return run_dir / "policy" if step is None else run_dir / "snapshots" / f"policy_{step:07d}"
 
 
 def _evaluation_records(run_dir: Path) -> list[Path]:
@@ -57,7 +56,7 @@ def staged_evaluations(run_dir: Path) -> list[dict]:
         rec = json.loads(record.read_text())
         if "stage_counts" not in rec:
             continue
-        step = int(record.stem.removeprefix("eval_step_")) if record.name.startswith("eval_step_") else None
+        step = snapshot_step(record)
         row = pooled.setdefault(step, {"step": step, "stage_names": rec["stage_names"], "episode_stages": [],
                                        "seeds": []})
         if rec["stage_names"] != row["stage_names"]:
