@@ -16,6 +16,8 @@ import json
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -276,6 +278,51 @@ def evaluate_more_episodes(cfg: dict, run_dir: Path, episodes: int) -> Path:
     return out
 
 
+class SnapshotEvaluations:
+    """The evaluations of a run's EMA snapshots, run one at a time in a background thread
+    (each in its own process, see :func:`evaluate_once`) while training goes on.
+
+    A run cut off late in a long schedule keeps the evaluations of the snapshots it got past,
+    and the wait for them after training shrinks to the last one's. Leaving the ``with``
+    block, by return or by error, waits for the evaluation in flight, so it lands whole.
+    ``evaluate(step)`` evaluates the snapshot of ``step`` and returns its result.
+    """
+
+    def __init__(self, evaluate: Callable[[int], dict]):
+        self._evaluate = evaluate
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="snapshot-eval")
+        self._started: dict[int, Future] = {}
+
+    def submit(self, step: int) -> None:
+        """Start the evaluation of ``step``'s snapshot after those before it; raises when one
+        of those has failed, so a broken evaluation stops the run at the next snapshot."""
+        for earlier, started in self._started.items():
+            if started.done():
+                self._result(earlier)
+        self._started[step] = self._pool.submit(self._evaluate, step)
+
+    def _result(self, step: int) -> dict:
+        try:
+            return self._started[step].result()
+        except Exception as err:
+            raise RuntimeError(f"evaluation of the step-{step} snapshot failed: {err}") from err
+
+    def results(self, steps: Iterable[int]) -> list[dict]:
+        """Each of ``steps``' results, in order; a step never submitted (its snapshot was kept
+        before the run restarted) is evaluated now."""
+        steps = list(steps)
+        for step in steps:
+            if step not in self._started:
+                self.submit(step)
+        return [self._result(step) for step in steps]
+
+    def __enter__(self) -> "SnapshotEvaluations":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._pool.shutdown(wait=True)
+
+
 def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     """Train and evaluate one run; returns its metrics (see the module docstring).
 
@@ -330,34 +377,47 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
     if method.has_keypoints(cfg["adapter"]) and cfg["adapter"]["num_keypoints"] % len(entities) == 0:
         keypoints["before_finetune"] = keypoint_quality(policy.encoder.poolers, episodes[-1:], CAMERAS, entities)
 
+    ev = cfg["eval"]
+    meta = policy_meta(
+        cfg["method"], CAMERAS, channels, episodes, cfg["adapter"], cfg["policy"], backbone_meta(bb_cfg, reference),
+        task=cfg["task"], num_demos=cfg["num_demos"], seed=cfg["seed"], image_size=cfg["data"]["image_size"])
+
+    def snapshot_dir(step: int) -> Path:
+        return run_dir / "snapshots" / f"policy_{step:07d}"
+
+    def save_snapshot(step: int, snapshot) -> None:
+        save_policy(snapshot_dir(step), snapshot, {**meta, "snapshot_step": step})
+
+    def evaluate_snapshot(step: int) -> dict:
+        if not (snapshot_dir(step) / "policy.json").is_file():  # kept before a restart: rebuild it
+            snapshot = load_policy_weights(snapshot_path(run_dir, step), load_policy(run_dir / "policy")[0])
+            save_snapshot(step, snapshot)
+        return evaluate_once(cfg, snapshot_dir(step), run_dir / f"eval_step_{step:07d}.json", device=device,
+                             episodes=ev["episodes"], seed=ev["seed"])
+
     t1 = time.perf_counter()
     train_cfg = read_section(TrainConfig, cfg["train"], "train")
-    summary = train_policy(episodes, policy, run_dir, train_cfg, seed=cfg["seed"],
-                           logger=CSVLogger("train", log_dir=str(run_dir)), device=device)
-    timings["train_s"] = time.perf_counter() - t1
-    steps = summary["config"]["resolved_steps"]
-    snapshot_at = train_cfg.snapshots(steps)
-    trained = summary["ema_policy"]
-    save_policy(run_dir / "policy", trained, policy_meta(
-        cfg["method"], CAMERAS, channels, episodes, cfg["adapter"], cfg["policy"], backbone_meta(bb_cfg, reference),
-        task=cfg["task"], num_demos=cfg["num_demos"], seed=cfg["seed"], image_size=cfg["data"]["image_size"]))
-    if "before_finetune" in keypoints:
-        keypoints["after_finetune"] = keypoint_quality(trained.encoder.poolers, episodes[-1:], CAMERAS, entities)
+    with SnapshotEvaluations(evaluate_snapshot) as snapshots:
+        def on_snapshot(step: int, snapshot) -> None:
+            save_snapshot(step, snapshot)  # now: the EMA weights move on when training does
+            snapshots.submit(step)
 
-    ev = cfg["eval"]
-    evaluation = evaluate_once(cfg, run_dir / "policy", run_dir / "eval.json", device=device,
-                               episodes=ev["episodes"], seed=ev["seed"])
-    # the training-steps curve: the same evaluation of the EMA snapshots kept on the way
-    curve = []
-    meta = json.loads((run_dir / "policy" / "policy.json").read_text())
-    for step in snapshot_at:
-        snap_dir = run_dir / "snapshots" / f"policy_{step:07d}"
-        if not (snap_dir / "policy.json").is_file():
-            snap = load_policy_weights(snapshot_path(run_dir, step), load_policy(run_dir / "policy")[0])
-            save_policy(snap_dir, snap, {**meta, "snapshot_step": step})
-        res = evaluate_once(cfg, snap_dir, run_dir / f"eval_step_{step:07d}.json", device=device,
-                            episodes=ev["episodes"], seed=ev["seed"])
-        curve.append({"step": step, **{k: res[k] for k in ("successes", "episodes", "success_rate")}})
+        summary = train_policy(episodes, policy, run_dir, train_cfg, seed=cfg["seed"],
+                               logger=CSVLogger("train", log_dir=str(run_dir)), device=device,
+                               on_snapshot=on_snapshot)
+        timings["train_s"] = time.perf_counter() - t1
+        steps = summary["config"]["resolved_steps"]
+        snapshot_at = train_cfg.snapshots(steps)
+        trained = summary["ema_policy"]
+        save_policy(run_dir / "policy", trained, meta)
+        if "before_finetune" in keypoints:
+            keypoints["after_finetune"] = keypoint_quality(trained.encoder.poolers, episodes[-1:], CAMERAS, entities)
+
+        evaluation = evaluate_once(cfg, run_dir / "policy", run_dir / "eval.json", device=device,
+                                   episodes=ev["episodes"], seed=ev["seed"])
+        # the training-steps curve: the same evaluation of the EMA snapshots kept on the way
+        curve = [{"step": step, **{k: res[k] for k in ("successes", "episodes", "success_rate")}}
+                 for step, res in zip(snapshot_at, snapshots.results(snapshot_at))]
     curve.append({"step": steps, **{k: evaluation[k] for k in ("successes", "episodes", "success_rate")}})
     timings["eval_s"] = evaluation.get("seconds")
     return {

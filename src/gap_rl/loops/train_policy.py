@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
 
@@ -36,11 +36,13 @@ def train_policy(
     logger=None,
     stop_after: int | None = None,
     device: torch.device | str | None = None,
+    on_snapshot: Callable[[int, DiffusionPolicy], None] | None = None,
 ) -> dict:
     """Fit the normalisers on the demos, then train with ``DiffusionPolicyLoss`` on ``device``
     (default ``"auto"``; ``policy`` is moved there in place). ``cfg`` is the run config's
     ``train`` section (its defaults are the grid's); ``seed`` orders the batches and the noise.
-    EMA weights are kept at ``cfg.snapshot_at`` steps (``snapshots/``).
+    EMA weights are kept at ``cfg.snapshot_at`` steps (``snapshots/``); ``on_snapshot(step,
+    policy)`` is then called with the EMA policy of that step (training resumes when it returns).
 
     Returns a summary with the EMA policy under ``"ema_policy"`` (when finished).
     """
@@ -63,6 +65,8 @@ def train_policy(
 
     def snapshot(step: int, module) -> None:
         save_policy_weights(snapshot_path(out_dir, step), module.policy)
+        if on_snapshot is not None:
+            on_snapshot(step, module.policy)
 
     result = fit(loss, buffer, fit_cfg, Path(out_dir) / "train", logger=logger, desc="policy",
                  prepare=(lambda b: features_as_float(b, enc.cameras)) if enc.in_key == "features" else None,
