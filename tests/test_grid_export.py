@@ -6,6 +6,8 @@ import json
 import shutil
 from pathlib import Path
 
+import pytest
+
 from _run_records import evaluation_record as _evaluation
 from _run_records import grid_run as _run
 from _run_records import run_config as _cfg
@@ -122,3 +124,63 @@ def test_the_command_names_a_grid_that_has_not_run(tmp_path, capsys):
     assert rc == 2
     assert f"grid g: no results folder {tmp_path / 'results' / 'g'}" in capsys.readouterr().err
     assert not (tmp_path / "docs").exists()
+
+
+def _started_run(root: Path, cfg: dict) -> Run:
+    """A run stopped mid-training: config, loss so far, one snapshot evaluated, weights."""
+    run = _run(cfg)
+    d = root / run.id
+    atomic_write_json(d / "config.json", cfg)
+    atomic_write_json(d / "eval_step_0000002.json", _evaluation(f"{run.id}/snapshots", 100, [True, False]))
+    (d / "train" / "scalars" / "policy").mkdir(parents=True)
+    (d / "train" / "scalars" / "policy" / "loss.csv").write_text("1,0.5\n2,0.25\n")
+    (d / "train" / "checkpoint.pt").write_bytes(b"\0" * 64)
+    return run
+
+
+def test_unfinished_runs_records_so_far_go_to_their_own_folder_without_a_result(tmp_path):
+    results = tmp_path / "results"
+    done = _finished_run(results, _cfg("gap"), [True, False, False, True])
+    started = _started_run(results, _cfg("ss"))
+    other = _finished_run(results, _cfg("gap", seed=1), [True, True, False, False])
+    stale = _run({**other.config, "num_demos": 15})
+    shutil.copytree(results / other.id, results / stale.id)  # another config's result.json
+    pending = _run(_cfg("ss", seed=1))
+
+    summary = export_runs([done, started, stale, pending], results, tmp_path / "docs", tmp_path / "partial")
+
+    assert summary.exported == [tmp_path / "docs" / done.id]
+    assert summary.unfinished == [started.id, stale.id, pending.id]
+    assert summary.exported_unfinished == [tmp_path / "partial" / started.id, tmp_path / "partial" / stale.id]
+    assert _files(tmp_path / "partial" / started.id) == {"config.json", "eval_step_0000002.json",
+                                                         "scalars/policy/loss.csv"}
+    assert "result.json" not in _files(tmp_path / "partial" / stale.id)
+    assert [run_status(r, tmp_path / "partial") for r in (started, stale)] == ["partial", "partial"]
+    assert make_report(tmp_path / "partial", out_dir=tmp_path / "rep", plots=False)["results"] == 0
+
+
+def test_exporting_an_unfinished_run_needs_its_config(tmp_path):
+    (tmp_path / "run" / "train").mkdir(parents=True)
+    with pytest.raises(FileNotFoundError, match="no config.json, the run has not started"):
+        export_run(tmp_path / "run", tmp_path / "partial", unfinished=True)
+    with pytest.raises(FileNotFoundError, match="no result.json, the run has not finished"):
+        export_run(tmp_path / "run", tmp_path / "docs")
+
+
+def test_the_command_keeps_unfinished_exports_apart(tmp_path, capsys):
+    grid_file = tmp_path / "g.yaml"
+    grid_file.write_text(json.dumps({"name": "g", "base": _cfg("gap"), "axes": {"method": ["gap", "ss"]}}))
+    from gap_rl.grid.spec import load_grid
+
+    gap, ss = load_grid(str(grid_file)).runs
+    _finished_run(tmp_path / "results" / "g", gap.config, [True, False, False, True])
+    _started_run(tmp_path / "results" / "g", ss.config)
+    common = ["--grid", str(grid_file), "--results-root", str(tmp_path / "results"), "--to", str(tmp_path / "docs")]
+    assert export_runs_main([*common, "--unfinished-to", str(tmp_path / "partial")]) == 0
+    out = capsys.readouterr().out
+    assert f"records so far exported to {tmp_path / 'partial' / ss.id}" in out
+    assert "1 not finished (1 of them exported to" in out
+    assert [p.name for p in (tmp_path / "partial").iterdir()] == [ss.id]
+    with pytest.raises(SystemExit):
+        export_runs_main([*common, "--unfinished-to", str(tmp_path / "docs")])
+    assert "--unfinished-to: expected a folder other than --to" in capsys.readouterr().err

@@ -323,7 +323,12 @@ def export_runs_main(argv: list[str] | None = None) -> int:
                     "bench/report.py reads that folder; copied back into results/<grid>/ the runs count as done.")
     _add_selection_args(p)
     p.add_argument("--to", type=Path, required=True, help="folder the run folders go into")
+    p.add_argument("--unfinished-to", type=Path, default=None,
+                   help="also export the records so far of runs not finished (no result.json) to this "
+                        "folder, kept apart from --to so that no report mixes them in")
     args = p.parse_args(argv)
+    if args.unfinished_to is not None and args.unfinished_to.resolve() == args.to.resolve():
+        p.error("--unfinished-to: expected a folder other than --to")
     try:
         grid, runs = _selected_runs(args.grid, args.only)
         results_dir = _existing_results_dir(args.results_root, grid)
@@ -332,13 +337,16 @@ def export_runs_main(argv: list[str] | None = None) -> int:
         return 2
     from gap_rl.grid.export import export_runs
 
-    summary = export_runs(runs, results_dir, args.to)
+    summary = export_runs(runs, results_dir, args.to, args.unfinished_to)
+    partial = {d.name: d for d in summary.exported_unfinished}
     for rid in summary.unfinished:
-        print(f"  not finished, skipped: {rid}")
+        print(f"  not finished, records so far exported to {partial[rid]}" if rid in partial
+              else f"  not finished, skipped: {rid}")
     for d in summary.exported:
         print(f"  exported {d}")
     print(f"grid {grid.name}: {len(summary.exported)} run(s) exported to {args.to}, "
-          f"{len(summary.unfinished)} not finished")
+          f"{len(summary.unfinished)} not finished"
+          + (f" ({len(partial)} of them exported to {args.unfinished_to})" if args.unfinished_to else ""))
     return 0
 
 

@@ -7,6 +7,11 @@ the same names (``policy/policy.json`` becomes ``policy.json``, ``train/scalars/
 and copying an exported run back into ``results/<grid>/`` makes the grid count it as done
 (its ``result.json`` carries the config hash). Topping it up with more episodes still needs
 the weights, which stay behind.
+
+A run that has not finished can be exported to a folder of its own (``unfinished_root``): its
+records so far (config, training scalars, the snapshots' evaluations that landed), never a
+``result.json``, so neither a report nor a grid takes it for a finished run;
+``bench/compare_runs.py`` reads it.
 """
 
 from __future__ import annotations
@@ -37,6 +42,8 @@ _RECORD_TREES = {"train/scalars": "scalars"}
 class ExportSummary:
     exported: list[Path] = field(default_factory=list)
     unfinished: list[str] = field(default_factory=list)
+    #: the unfinished runs' exports of their records so far (with ``unfinished_root``)
+    exported_unfinished: list[Path] = field(default_factory=list)
 
 
 def record_files(run_dir: Path) -> dict[Path, Path]:
@@ -51,21 +58,28 @@ def record_files(run_dir: Path) -> dict[Path, Path]:
     return files
 
 
-def export_run(run_dir: Path, dest_root: Path) -> Path:
-    """Copy ``run_dir``'s records to ``dest_root/<run id>/``, replacing an earlier export whole.
+def export_run(run_dir: Path, dest_root: Path, *, unfinished: bool = False) -> Path:
+    """Copy ``run_dir``'s records to ``dest_root/<run id>/``, replacing an earlier export whole;
+    with ``unfinished``, those of a run still training (or stopped), less any ``result.json``.
 
     The copy is built beside its target and renamed into place, so an interrupted export
     leaves the earlier one (or nothing), never a mix.
     """
     run_dir, dest_root = Path(run_dir), Path(dest_root)
-    if not (run_dir / "result.json").is_file():
-        raise FileNotFoundError(f"{run_dir}: no result.json, the run has not finished; nothing to export")
+    needed = "config.json" if unfinished else "result.json"
+    if not (run_dir / needed).is_file():
+        raise FileNotFoundError(f"{run_dir}: no {needed}, "
+                                + ("the run has not started" if unfinished else "the run has not finished")
+                                + "; nothing to export")
+    files = record_files(run_dir)
+    if unfinished:
+        files.pop(run_dir / "result.json", None)  # a failed attempt's, or another config's
     dest = dest_root / run_dir.name
     tmp = dest_root / f".{run_dir.name}.export-{os.getpid()}"
     old = dest_root / f".{run_dir.name}.replaced-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     try:
-        for src, rel in record_files(run_dir).items():
+        for src, rel in files.items():
             (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(src, tmp / rel)
         if dest.exists():
@@ -82,12 +96,17 @@ def export_run(run_dir: Path, dest_root: Path) -> Path:
     return dest
 
 
-def export_runs(runs: Sequence[Run], results_dir: Path, dest_root: Path) -> ExportSummary:
-    """Export each of ``runs`` that is done in ``results_dir``; list the others as unfinished."""
+def export_runs(runs: Sequence[Run], results_dir: Path, dest_root: Path,
+                unfinished_root: Path | None = None) -> ExportSummary:
+    """Export each of ``runs`` that is done in ``results_dir``; list the others as unfinished,
+    and export the records so far of those started to ``unfinished_root`` when given."""
     results_dir, summary = Path(results_dir), ExportSummary()
     for run in runs:
-        if run_status(run, results_dir) != "done":
-            summary.unfinished.append(run.id)
+        status = run_status(run, results_dir)
+        if status == "done":
+            summary.exported.append(export_run(results_dir / run.id, dest_root))
             continue
-        summary.exported.append(export_run(results_dir / run.id, dest_root))
+        summary.unfinished.append(run.id)
+        if unfinished_root is not None and (results_dir / run.id / "config.json").is_file():
+            summary.exported_unfinished.append(export_run(results_dir / run.id, unfinished_root, unfinished=True))
     return summary
