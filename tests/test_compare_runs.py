@@ -112,3 +112,24 @@ def test_a_run_without_a_loss_log_is_named(tmp_path):
     (b / "train" / "scalars" / "policy" / "loss.csv").unlink()
     loss = next(c for c in compare_runs(a, b) if c.name == "training loss")
     assert loss.status == "not in both" and str(b) in loss.detail and str(a) not in loss.detail.replace(str(b), "")
+
+
+def test_a_resumed_runs_steps_logged_twice_must_log_the_same_loss(tmp_path, capsys):
+    losses = {s: 1.0 / s for s in range(2, 9, 2)}
+    resumed = _run_folder(tmp_path, "resumed", 8, losses=losses)
+    log = resumed / "train" / "scalars" / "policy" / "loss.csv"
+    log.write_text(log.read_text() + "6,0.16666666666666666\n8,0.125\n")  # resumed from step 4
+    other = _run_folder(tmp_path, "other", 8, losses=losses)
+    checks = compare_runs(other, resumed)
+    assert _status(checks)["resumed loss of run B"] == "same"
+    assert "resumed loss of run A" not in _status(checks)
+    assert "2 step(s), 6-8: each logged the same value again" in next(
+        c.detail for c in checks if c.name == "resumed loss of run B")
+
+    log.write_text(log.read_text() + "8,0.5\n")  # a third pass that did not reproduce the first
+    checks = compare_runs(resumed, other)
+    resumed_check = next(c for c in checks if c.name == "resumed loss of run A")
+    assert resumed_check.status == "differs"
+    assert "1 logged different values after a resume, first step 8: [0.125, 0.125, 0.5]" in resumed_check.detail
+    assert _status(checks)["training loss"] == "differs"  # the last value logged counts for the run
+    assert compare_runs_main([str(resumed), str(other)]) == 1

@@ -6,6 +6,9 @@ should share their training demos, their initial adapter, their training loss at
 logged step and, at every step both evaluated on the same seeds, every episode. This
 compares what two run folders (``results/<grid>/<id>`` or an export of one) both hold,
 finished or not: a run still training is compared on its snapshots and logged loss so far.
+
+A run resumed from a checkpoint before its last logged step logs those steps again; seeded,
+the second pass must log what the first did, so each run's repeated steps are checked too.
 """
 
 from __future__ import annotations
@@ -42,6 +45,8 @@ class RunRecords:
     config: dict
     result: dict | None
     loss: dict[int, float]
+    #: steps logged more than once (a resume from an earlier checkpoint) -> every value logged
+    repeated_loss: dict[int, list[float]]
     evaluations: dict[int, tuple[Path, dict]]  # training step -> (record file, record)
 
 
@@ -52,17 +57,22 @@ def _read_json(path: Path) -> dict:
         raise ValueError(f"{path}: not valid JSON ({e})") from None
 
 
-def _read_loss(folder: Path) -> dict[int, float]:
+def _read_loss(folder: Path) -> tuple[dict[int, float], dict[int, list[float]]]:
+    """The loss at each logged step (its last value) and the steps logged more than once."""
     for name in _LOSS_FILES:
         path = folder / name
         if path.is_file():
             with path.open() as f:
                 rows = [r for r in csv.reader(f) if r]
+            logged: dict[int, list[float]] = {}
             try:
-                return {int(step): float(value) for step, value in rows}
+                for step, value in rows:
+                    logged.setdefault(int(step), []).append(float(value))
             except ValueError:
                 raise ValueError(f"{path}: expected rows 'step,loss'") from None
-    return {}
+            return ({s: v[-1] for s, v in logged.items()},
+                    {s: v for s, v in logged.items() if len(v) > 1})
+    return {}, {}
 
 
 def read_run(folder: Path) -> RunRecords:
@@ -80,7 +90,7 @@ def read_run(folder: Path) -> RunRecords:
             raise ValueError(f"{folder / 'eval.json'}: the run's training steps are not recorded (expected "
                              f"result.json metrics.training.steps or config.json train.steps)")
         evaluations[int(steps)] = (folder / "eval.json", _read_json(folder / "eval.json"))
-    return RunRecords(folder, config, result, _read_loss(folder), evaluations)
+    return RunRecords(folder, config, result, *_read_loss(folder), evaluations)
 
 
 def _short(digest: str | None) -> str:
@@ -134,6 +144,19 @@ def _loss_check(a: RunRecords, b: RunRecords) -> Check:
                  f"{differing[0]}, largest at step {worst}: {a.loss[worst]:.6g} against {b.loss[worst]:.6g}")
 
 
+def _repeated_loss_check(label: str, run: RunRecords) -> Check:
+    """A resumed run's steps logged twice: the same loss both times."""
+    name = f"resumed loss of run {label}"
+    steps = sorted(run.repeated_loss)
+    differing = [s for s in steps if len(set(run.repeated_loss[s])) > 1]
+    span = f"{len(steps)} step(s), {steps[0]}-{steps[-1]}"
+    if differing:
+        first = differing[0]
+        return Check(name, "differs", f"{span}: {len(differing)} logged different values after a resume, "
+                                      f"first step {first}: {run.repeated_loss[first]}")
+    return Check(name, "same", f"{span}: each logged the same value again after a resume")
+
+
 def _evaluation_check(step: int, ra: dict, rb: dict) -> Check:
     name = f"evaluation at step {step}"
     seeds = ra.get("seeds")
@@ -157,6 +180,7 @@ def compare_runs(a: Path, b: Path) -> list[Check]:
     evaluations at the training steps both evaluated."""
     ra, rb = read_run(a), read_run(b)
     checks = [_config_check(ra, rb), *_provenance_checks(ra, rb), _loss_check(ra, rb)]
+    checks += [_repeated_loss_check(label, r) for label, r in (("A", ra), ("B", rb)) if r.repeated_loss]
     shared = sorted(set(ra.evaluations) & set(rb.evaluations))
     checks += [_evaluation_check(s, ra.evaluations[s][1], rb.evaluations[s][1]) for s in shared]
     if not shared:
