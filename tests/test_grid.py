@@ -346,6 +346,28 @@ def test_dry_run_lists_runs_and_artifacts_in_build_order(tmp_path):
     assert not (tmp_path / "r").exists()
 
 
+def test_dry_run_says_how_far_each_started_run_has_got(tmp_path):
+    """A started run's line gives its last logged step of its schedule and what it evaluated;
+    a loss row still being written is passed over."""
+    data = smoke_like(base={**smoke_like()["base"], "train": {"steps": 16}})
+    grid = expand_grid(data, "fake_smoke")
+    training, stopped = [r for r in grid.runs if r.config["seed"] == 0][:2]
+    results = tmp_path / "r" / grid.name
+    for run, rows in ((training, "2,0.5\n4,0.25\n6,0.1"), (stopped, "2,0.5\n4,0.25\n4,0.25\n")):
+        (results / run.id / "train" / "scalars" / "policy").mkdir(parents=True)
+        (results / run.id / "train" / "scalars" / "policy" / "loss.csv").write_text(rows)
+    (results / training.id / "eval_step_0000004.json").write_text("{}")
+    (results / stopped.id / "error.json").write_text("{}")
+
+    out = cli("--grid", str(write_grid(tmp_path, data)), "--api", "test_grid:FAKE_API",
+              "--results-root", str(tmp_path / "r"), "--dry-run", "--only", "seed=0")
+
+    assert out.returncode == 0, out.stderr
+    assert f"[partial] {training.id}  (step 4 of 16; snapshots evaluated at 4)" in out.stdout
+    assert f"[ failed] {stopped.id}  (step 4 of 16)" in out.stdout
+    assert out.stdout.count("[pending]") == len([r for r in grid.runs if r.config["seed"] == 0]) - 2
+
+
 def test_cli_full_run_writes_report_and_exit_code(tmp_path):
     data = smoke_like(include=[{"method": "ss", "seed": 7, "fake": {"fail": True}}])
     grid_file = write_grid(tmp_path, data)

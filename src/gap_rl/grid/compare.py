@@ -19,12 +19,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gap_rl.grid.episodes import snapshot_step
+from gap_rl.grid.runner import LOSS_LOG
 from gap_rl.grid.spec import dotted_paths
 
 __all__ = ["Check", "RunRecords", "compare_runs", "read_run"]
 
 #: where a run folder keeps its training loss: a results folder, then an export
-_LOSS_FILES = ("train/scalars/policy/loss.csv", "scalars/policy/loss.csv")
+_LOSS_FILES = (LOSS_LOG, LOSS_LOG.relative_to("train"))
 #: config paths that say where a run stops and what it snapshots, not what it trains
 SCHEDULE_LENGTH_PATHS = ("train.steps", "train.snapshot_at", "train.checkpoint_every")
 #: what the episodes of two evaluations on the same seeds are compared on
@@ -129,7 +130,7 @@ def _provenance_checks(a: RunRecords, b: RunRecords) -> list[Check]:
 def _loss_check(a: RunRecords, b: RunRecords) -> Check:
     without = [str(r.folder) for r in (a, b) if not r.loss]
     if without:
-        return Check("training loss", "not in both", f"no training loss log ({', '.join(_LOSS_FILES)}) in "
+        return Check("training loss", "not in both", f"no training loss log ({', '.join(map(str, _LOSS_FILES))}) in "
                                                      f"{', '.join(dict.fromkeys(without))}")
     shared = sorted(set(a.loss) & set(b.loss))
     if not shared:

@@ -34,6 +34,9 @@ __all__ = [
     "Plan",
     "make_plan",
     "run_status",
+    "run_progress",
+    "run_line",
+    "LOSS_LOG",
     "execute_plan",
     "execute_run",
     "execute_artifact",
@@ -42,6 +45,8 @@ __all__ = [
 ]
 
 RESULT_SCHEMA = 1
+#: where a run logs its training loss (``step,loss`` rows, more rows after each resume)
+LOSS_LOG = Path("train/scalars/policy/loss.csv")
 
 
 # ---------------------------------------------------------------- planning
@@ -138,6 +143,49 @@ def run_status(run: Run, results_dir: Path) -> str:
     return "pending"
 
 
+def _last_logged_step(log: Path) -> int | None:
+    """The last training step in a loss log; a row still being written (no newline yet) is
+    passed over."""
+    try:
+        rows = log.read_text().split("\n")[:-1]
+    except FileNotFoundError:
+        return None
+    for row in reversed(rows):
+        try:
+            step, value = row.split(",")
+            float(value)
+            return int(step)
+        except ValueError:
+            continue
+    return None
+
+
+def run_progress(run: Run, results_dir: Path) -> str:
+    """How far a started run has got, from its records: the last training step logged (of
+    its ``train.steps``, when fixed), the snapshots evaluated and whether the final policy was."""
+    from gap_rl.grid.episodes import snapshot_step
+
+    d = results_dir / run.id
+    parts = []
+    last = _last_logged_step(d / LOSS_LOG)
+    if last is not None:
+        total = (run.config.get("train") or {}).get("steps")
+        parts.append(f"step {last:,}" + (f" of {total:,}" if total else ""))
+    evaluated = sorted(s for s in map(snapshot_step, d.glob("eval_step_*.json")) if s is not None)
+    if evaluated:
+        parts.append("snapshots evaluated at " + ", ".join(f"{s:,}" for s in evaluated))
+    if (d / "eval.json").is_file():
+        parts.append("final policy evaluated")
+    return "; ".join(parts)
+
+
+def run_line(run: Run, results_dir: Path) -> str:
+    """A run's line in a grid listing: its status, its id and, once started, how far it got."""
+    status = run_status(run, results_dir)
+    progress = run_progress(run, results_dir) if status in ("partial", "failed") else ""
+    return f"  [{status:>7}] {run.id}" + (f"  ({progress})" if progress else "")
+
+
 def format_plan(plan: Plan, results_dir: Path) -> str:
     status = {r.id: run_status(r, results_dir) for r in plan.runs}
     counts = Counter(status.values())
@@ -154,8 +202,7 @@ def format_plan(plan: Plan, results_dir: Path) -> str:
         dep = f"  <- {', '.join(art.depends)}" if art.depends else ""
         lines.append(f"  {i:3d}. [{art.kind}] {art.key}  (used by {plan.users[art.key]} run(s)){dep}")
     lines += ["", "runs:"]
-    for run in plan.runs:
-        lines.append(f"  [{status[run.id]:>7}] {run.id}")
+    lines += [run_line(run, results_dir) for run in plan.runs]
     return "\n".join(lines)
 
 
