@@ -2,7 +2,7 @@
 per-episode evaluations at shared steps); see docs/grid.md.
 
   python bench/compare_runs.py docs/results/tool_hang/runs/tool_hang-ss-efficientnet_lite0-n30-s0-b799a226 \
-      results/tool_hang_16k/tool_hang-ss-efficientnet_lite0-n30-s0-fe747d0a
+      docs/results/tool_hang/runs_16k/tool_hang-ss-efficientnet_lite0-n30-s0-fe747d0a
 """
 
 import sys
