@@ -517,7 +517,7 @@ def test_ray_launcher_local_instance(tmp_path):
 # ---------------------------------------------------------------- the shipped grids
 
 
-SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "default_afa_narrow": 20, "curve": 2, "square_curve": 2, "square_5seeds": 10, "tool_hang_curve": 2, "tool_hang_16k": 2, "smoke": 2,
+SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "default_afa_narrow": 20, "curve": 2, "square_curve": 2, "square_5seeds": 10, "tool_hang_curve": 2, "tool_hang_16k": 2, "tool_hang_16k_3seeds": 6, "smoke": 2,
            "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "stack_cube_ee_scenes_place_sphere": 6, "stack_cube_ee_scenes_50demos": 20, "stack_cube_ee_scenes_loss": 15, "stack_cube_ee_scenes_dmin": 6, "stack_cube_ee_scenes_afa": 15, "paper": 288, "square_100": 9, "loss_ablation": 21,
            "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
 
@@ -767,6 +767,17 @@ def test_tool_hang_16k_is_the_tool_hang_curve_through_the_whole_schedule():
         assert train["steps"] == train["schedule_steps"] == 16000 and train["snapshot_at"] == [4000, 8000, 12000]
         assert {**cfg, "train": ref[method]["train"]} == ref[method]
         assert {**train, "steps": 8000, "snapshot_at": [2000, 4000, 6000]} == ref[method]["train"]
+
+
+def test_tool_hang_16k_3seeds_reuses_the_16k_runs_and_adds_seeds_pair_by_pair():
+    sixteen, more = load_grid("tool_hang_16k"), load_grid("tool_hang_16k_3seeds")
+    assert more.name == sixteen.name  # one results folder: seed 0 is reused
+    assert {r.id for r in sixteen.runs} < {r.id for r in more.runs}
+    by_method = {r.config["method"]: r.config for r in sixteen.runs}
+    assert [(r.config["seed"], r.config["method"]) for r in more.runs] == [
+        (s, m) for s in (0, 1, 2) for m in ("gap", "ss")]
+    for run in more.runs:
+        assert {**run.config, "seed": 0} == by_method[run.config["method"]]
 
 
 @pytest.mark.parametrize("grid, reference, moved", [
