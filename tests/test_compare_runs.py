@@ -133,3 +133,14 @@ def test_a_resumed_runs_steps_logged_twice_must_log_the_same_loss(tmp_path, caps
     assert "1 logged different values after a resume, first step 8: [0.125, 0.125, 0.5]" in resumed_check.detail
     assert _status(checks)["training loss"] == "differs"  # the last value logged counts for the run
     assert compare_runs_main([str(resumed), str(other)]) == 1
+
+
+def test_a_loss_row_still_being_written_is_left_out_and_a_malformed_one_is_named(tmp_path, capsys):
+    a = _run_folder(tmp_path, "a", 8)
+    b = _run_folder(tmp_path, "b", 8)
+    log = b / "train" / "scalars" / "policy" / "loss.csv"
+    log.write_text(log.read_text() + "10,0.0")  # training still writing step 10's row
+    assert "equal at all 4 shared logged steps" in next(c.detail for c in compare_runs(a, b) if c.name == "training loss")
+    log.write_text("2,0.5\nstep,loss\n4,0.25\n")
+    assert compare_runs_main([str(a), str(b)]) == 2
+    assert f"{log}: expected rows 'step,loss', got 'step,loss'" in capsys.readouterr().err

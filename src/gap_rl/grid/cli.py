@@ -150,7 +150,7 @@ def run_main(argv: list[str] | None = None) -> int:
     results_dir = args.results_root / grid.name
     shared_dir = args.shared_dir or args.results_root / "_shared"
 
-    from gap_rl.grid.runner import execute_plan, format_plan, make_plan, run_line
+    from gap_rl.grid.runner import execute_plan, format_plan, make_plan, run_line, run_status
 
     if args.api is None:
         ok, why = real_api_available()
@@ -159,7 +159,7 @@ def run_main(argv: list[str] | None = None) -> int:
                 print(f"warning: {why}; runs listed without validation or artefacts", file=sys.stderr)
                 print(f"grid {grid.name}: {len(runs)} run(s), results {results_dir}")
                 for r in runs:
-                    print(run_line(r, results_dir))
+                    print(run_line(r, results_dir, run_status(r, results_dir)))
                 return 0
             print(f"error: {why}", file=sys.stderr)
             return 2

@@ -13,13 +13,12 @@ the second pass must log what the first did, so each run's repeated steps are ch
 
 from __future__ import annotations
 
-import csv
 import json
 from dataclasses import dataclass
 from pathlib import Path
 
 from gap_rl.grid.episodes import snapshot_step
-from gap_rl.grid.runner import LOSS_LOG
+from gap_rl.grid.runner import LOSS_LOG, read_loss_log
 from gap_rl.grid.spec import dotted_paths
 
 __all__ = ["Check", "RunRecords", "compare_runs", "read_run"]
@@ -61,16 +60,10 @@ def _read_json(path: Path) -> dict:
 def _read_loss(folder: Path) -> tuple[dict[int, float], dict[int, list[float]]]:
     """The loss at each logged step (its last value) and the steps logged more than once."""
     for name in _LOSS_FILES:
-        path = folder / name
-        if path.is_file():
-            with path.open() as f:
-                rows = [r for r in csv.reader(f) if r]
+        if (folder / name).is_file():
             logged: dict[int, list[float]] = {}
-            try:
-                for step, value in rows:
-                    logged.setdefault(int(step), []).append(float(value))
-            except ValueError:
-                raise ValueError(f"{path}: expected rows 'step,loss'") from None
+            for step, value in read_loss_log(folder / name):
+                logged.setdefault(step, []).append(value)
             return ({s: v[-1] for s, v in logged.items()},
                     {s: v for s, v in logged.items() if len(v) > 1})
     return {}, {}

@@ -37,6 +37,7 @@ __all__ = [
     "run_progress",
     "run_line",
     "LOSS_LOG",
+    "read_loss_log",
     "execute_plan",
     "execute_run",
     "execute_artifact",
@@ -143,21 +144,20 @@ def run_status(run: Run, results_dir: Path) -> str:
     return "pending"
 
 
-def _last_logged_step(log: Path) -> int | None:
-    """The last training step in a loss log; a row still being written (no newline yet) is
-    passed over."""
-    try:
-        rows = log.read_text().split("\n")[:-1]
-    except FileNotFoundError:
-        return None
-    for row in reversed(rows):
+def read_loss_log(path: Path) -> list[tuple[int, float]]:
+    """A loss log's ``(step, loss)`` rows in the order logged (a resumed run logs some steps
+    again); a last row still being written (no newline yet) is left out. Any other row that
+    is not ``step,loss`` raises ValueError naming the file."""
+    rows = []
+    for row in Path(path).read_text().split("\n")[:-1]:
+        if not row:
+            continue
         try:
             step, value = row.split(",")
-            float(value)
-            return int(step)
+            rows.append((int(step), float(value)))
         except ValueError:
-            continue
-    return None
+            raise ValueError(f"{path}: expected rows 'step,loss', got {row!r}") from None
+    return rows
 
 
 def run_progress(run: Run, results_dir: Path) -> str:
@@ -167,10 +167,14 @@ def run_progress(run: Run, results_dir: Path) -> str:
 
     d = results_dir / run.id
     parts = []
-    last = _last_logged_step(d / LOSS_LOG)
-    if last is not None:
-        total = (run.config.get("train") or {}).get("steps")
-        parts.append(f"step {last:,}" + (f" of {total:,}" if total else ""))
+    try:
+        logged = read_loss_log(d / LOSS_LOG) if (d / LOSS_LOG).is_file() else []
+    except ValueError as err:
+        parts.append(f"loss log unreadable: {err}")
+    else:
+        if logged:
+            total = (run.config.get("train") or {}).get("steps")
+            parts.append(f"step {logged[-1][0]:,}" + (f" of {total:,}" if total else ""))
     evaluated = sorted(s for s in map(snapshot_step, d.glob("eval_step_*.json")) if s is not None)
     if evaluated:
         parts.append("snapshots evaluated at " + ", ".join(f"{s:,}" for s in evaluated))
@@ -179,9 +183,9 @@ def run_progress(run: Run, results_dir: Path) -> str:
     return "; ".join(parts)
 
 
-def run_line(run: Run, results_dir: Path) -> str:
-    """A run's line in a grid listing: its status, its id and, once started, how far it got."""
-    status = run_status(run, results_dir)
+def run_line(run: Run, results_dir: Path, status: str) -> str:
+    """A run's line in a grid listing: its status (:func:`run_status`), its id and, once
+    started, how far it got."""
     progress = run_progress(run, results_dir) if status in ("partial", "failed") else ""
     return f"  [{status:>7}] {run.id}" + (f"  ({progress})" if progress else "")
 
@@ -202,7 +206,7 @@ def format_plan(plan: Plan, results_dir: Path) -> str:
         dep = f"  <- {', '.join(art.depends)}" if art.depends else ""
         lines.append(f"  {i:3d}. [{art.kind}] {art.key}  (used by {plan.users[art.key]} run(s)){dep}")
     lines += ["", "runs:"]
-    lines += [run_line(run, results_dir) for run in plan.runs]
+    lines += [run_line(run, results_dir, status[run.id]) for run in plan.runs]
     return "\n".join(lines)
 
 
