@@ -143,4 +143,4 @@ def test_a_loss_row_still_being_written_is_left_out_and_a_malformed_one_is_named
     assert "equal at all 4 shared logged steps" in next(c.detail for c in compare_runs(a, b) if c.name == "training loss")
     log.write_text("2,0.5\nstep,loss\n4,0.25\n")
     assert compare_runs_main([str(a), str(b)]) == 2
-    assert f"{log}: expected rows 'step,loss', got 'step,loss'" in capsys.readouterr().err
+    assert f"{log}: expected rows 'step,value', got 'step,loss'" in capsys.readouterr().err

@@ -25,7 +25,7 @@ from gap_rl.atomic import atomic_write_json
 from gap_rl.grid import launchers
 from gap_rl.grid.api import ExperimentAPI, real_api, real_api_available
 from gap_rl.grid.launchers import InlineLauncher, ProcessLauncher, make_launcher
-from gap_rl.grid.runner import execute_plan, format_plan, make_plan, run_status
+from gap_rl.grid.runner import execute_plan, format_plan, make_plan, run_progress, run_status, training_speed
 from gap_rl.grid.spec import GridError, expand_grid, filter_runs, keys_no_run_sets, load_grid, parse_filters, run_id
 
 REPO = Path(__file__).resolve().parents[1]
@@ -366,6 +366,41 @@ def test_dry_run_says_how_far_each_started_run_has_got(tmp_path):
     assert f"[partial] {training.id}  (step 4 of 16; snapshots evaluated at 4)" in out.stdout
     assert f"[ failed] {stopped.id}  (step 4 of 16)" in out.stdout
     assert out.stdout.count("[pending]") == len([r for r in grid.runs if r.config["seed"] == 0]) - 2
+
+
+def test_training_speed_is_read_from_the_latest_stretch_of_training():
+    steady = [(s, 1000.0 + 20 * i) for i, s in enumerate(range(50, 550, 50))]
+    assert training_speed(steady) == pytest.approx(2.5)
+    assert training_speed(steady, window=2) == pytest.approx(2.5)
+    # resumed from step 200: the steps logged again, at another speed, are the stretch that counts
+    resumed = [(s, 1000.0 + 10 * i) for i, s in enumerate(range(50, 450, 50))]
+    resumed += [(s, 9000.0 + 25 * i) for i, s in enumerate(range(250, 450, 50))]
+    assert training_speed(resumed) == pytest.approx(2.0)
+    # stopped at a checkpoint and resumed an hour later without repeating a step: the hour is no training
+    paused = steady[:4] + [(250, steady[3][1] + 3600), (300, steady[3][1] + 3620), (350, steady[3][1] + 3640)]
+    assert training_speed(paused) == pytest.approx(2.5)
+    assert training_speed(paused[:5]) is None  # only the row after the pause in its stretch
+    assert training_speed(steady[:1]) is None and training_speed([]) is None
+
+
+def test_a_started_runs_progress_gives_its_speed_and_the_training_time_left(tmp_path):
+    data = smoke_like(base={**smoke_like()["base"], "train": {"steps": 1000}})
+    training, stopped, old = [r for r in expand_grid(data, "fake_smoke").runs if r.config["seed"] == 0][:3]
+    now = 1_000_000.0
+    for run, last_logged in ((training, now - 5), (stopped, now - 7200), (old, None)):
+        scalars = tmp_path / run.id / "train" / "scalars" / "policy"
+        scalars.mkdir(parents=True)
+        (scalars / "loss.csv").write_text("".join(f"{s},0.5\n" for s in range(50, 450, 50)))
+        if last_logged is not None:  # 50 steps every 25 s: 2 steps/s
+            (scalars / "wall_time.csv").write_text(
+                "".join(f"{s},{last_logged - 25 * (8 - i)}\n" for i, s in enumerate(range(50, 450, 50), 1)))
+
+    assert run_progress(training, tmp_path, now=now) == "step 400 of 1,000; 2.0 steps/s, about 5 min of training left"
+    assert run_progress(stopped, tmp_path, now=now) == "step 400 of 1,000; 2.0 steps/s until its last log, 2 h 0 min ago"
+    assert run_progress(old, tmp_path, now=now) == "step 400 of 1,000"  # logged before wall times were
+    (tmp_path / stopped.id / "train" / "scalars" / "policy" / "wall_time.csv").write_text("50,1.0\n100,late\n")
+    assert "wall-time log unreadable" in run_progress(stopped, tmp_path, now=now)
+    assert "expected rows 'step,value', got '100,late'" in run_progress(stopped, tmp_path, now=now)
 
 
 def test_cli_full_run_writes_report_and_exit_code(tmp_path):

@@ -139,6 +139,24 @@ def test_a_run_with_a_longer_schedule_is_the_start_of_that_schedule(tmp_path):
     assert summary["fit"]["last"]["lr"] > 0.9e-3  # still near the peak: the schedule runs on past step 8
 
 
+def test_training_logs_when_it_logged_each_step_beside_the_loss(tmp_path):
+    """The wall time of each logged step is what ``bench/run.py --dry-run`` reads a run's speed from."""
+    import time
+
+    from torchrl.record.loggers.csv import CSVLogger
+
+    from gap_rl.grid.runner import LOSS_LOG, WALL_TIME_LOG, read_scalar_log
+
+    episodes, _ = _features(synthetic_episodes(2, 20, size=32), tmp_path)
+    before = time.time()
+    train_policy(episodes, _tiny_policy(), tmp_path / "run", TrainConfig(steps=8, batch_size=8, warmup_steps=0),
+                 logger=CSVLogger("train", log_dir=str(tmp_path / "run")))
+    after = time.time()
+    wall_times = read_scalar_log(tmp_path / "run" / WALL_TIME_LOG)
+    assert [s for s, _ in wall_times] == [s for s, _ in read_scalar_log(tmp_path / "run" / LOSS_LOG)] == [8]
+    assert before <= wall_times[0][1] <= after
+
+
 def test_evaluation_counts_success_once_over_seeded_episodes():
     backbone = backbone_from_config(TINY)
     policy = _tiny_policy()

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gap_rl.grid.episodes import snapshot_step
-from gap_rl.grid.runner import LOSS_LOG, read_loss_log
+from gap_rl.grid.runner import LOSS_LOG, read_scalar_log
 from gap_rl.grid.spec import dotted_paths
 
 __all__ = ["Check", "RunRecords", "compare_runs", "read_run"]
@@ -62,7 +62,7 @@ def _read_loss(folder: Path) -> tuple[dict[int, float], dict[int, list[float]]]:
     for name in _LOSS_FILES:
         if (folder / name).is_file():
             logged: dict[int, list[float]] = {}
-            for step, value in read_loss_log(folder / name):
+            for step, value in read_scalar_log(folder / name):
                 logged.setdefault(step, []).append(value)
             return ({s: v[-1] for s, v in logged.items()},
                     {s: v for s, v in logged.items() if len(v) > 1})

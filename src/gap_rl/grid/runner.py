@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import re
+import statistics
 import time
 import traceback
 from collections import Counter
@@ -37,7 +38,9 @@ __all__ = [
     "run_progress",
     "run_line",
     "LOSS_LOG",
-    "read_loss_log",
+    "WALL_TIME_LOG",
+    "read_scalar_log",
+    "training_speed",
     "execute_plan",
     "execute_run",
     "execute_artifact",
@@ -48,6 +51,8 @@ __all__ = [
 RESULT_SCHEMA = 1
 #: where a run logs its training loss (``step,loss`` rows, more rows after each resume)
 LOSS_LOG = Path("train/scalars/policy/loss.csv")
+#: where a run logs the Unix time at which it logged each of those steps (``step,seconds`` rows)
+WALL_TIME_LOG = Path("train/scalars/policy/wall_time.csv")
 
 
 # ---------------------------------------------------------------- planning
@@ -144,10 +149,10 @@ def run_status(run: Run, results_dir: Path) -> str:
     return "pending"
 
 
-def read_loss_log(path: Path) -> list[tuple[int, float]]:
-    """A loss log's ``(step, loss)`` rows in the order logged (a resumed run logs some steps
-    again); a last row still being written (no newline yet) is left out. Any other row that
-    is not ``step,loss`` raises ValueError naming the file."""
+def read_scalar_log(path: Path) -> list[tuple[int, float]]:
+    """A training log's ``(step, value)`` rows in the order logged (a resumed run logs some
+    steps again); a last row still being written (no newline yet) is left out. Any other row
+    that is not ``step,value`` raises ValueError naming the file."""
     rows = []
     for row in Path(path).read_text().split("\n")[:-1]:
         if not row:
@@ -156,25 +161,77 @@ def read_loss_log(path: Path) -> list[tuple[int, float]]:
             step, value = row.split(",")
             rows.append((int(step), float(value)))
         except ValueError:
-            raise ValueError(f"{path}: expected rows 'step,loss', got {row!r}") from None
+            raise ValueError(f"{path}: expected rows 'step,value', got {row!r}") from None
     return rows
 
 
-def run_progress(run: Run, results_dir: Path) -> str:
+def training_speed(wall_times: list[tuple[int, float]], window: int = 20) -> float | None:
+    """Steps a second over the last ``window`` logged intervals of the latest stretch of
+    training (``wall_times``: :data:`WALL_TIME_LOG` rows). A stretch ends where the steps go
+    back (a resumed run logs some steps again) or where one interval took over five times the
+    typical time a step (a pause: a run stopped at a checkpoint and resumed later). None with
+    fewer than two rows in that stretch."""
+    rows = wall_times[-(window + 1):]
+    start = max((i for i in range(1, len(rows)) if rows[i][0] <= rows[i - 1][0] or rows[i][1] < rows[i - 1][1]),
+                default=0)
+    rows = rows[start:]
+    if len(rows) < 2:
+        return None
+    per_step = [(t1 - t0) / (s1 - s0) for (s0, t0), (s1, t1) in zip(rows, rows[1:])]
+    typical = statistics.median(per_step)
+    if typical > 0:
+        rows = rows[max((i + 1 for i, p in enumerate(per_step) if p > 5 * typical), default=0):]
+    if len(rows) < 2 or rows[-1][1] <= rows[0][1]:
+        return None
+    return (rows[-1][0] - rows[0][0]) / (rows[-1][1] - rows[0][1])
+
+
+def _duration(seconds: float) -> str:
+    minutes = round(seconds / 60)
+    if minutes < 1:
+        return f"{round(seconds)} s"
+    return f"{minutes // 60} h {minutes % 60} min" if minutes >= 60 else f"{minutes} min"
+
+
+def _speed_and_time_left(d: Path, total: int | None, now: float) -> str:
+    """``2.4 steps/s, about 1 h 30 min of training left``, or, when the run has logged nothing
+    for ten of its log intervals (stopped, paused or failed), the speed it had and how long ago
+    it last logged. Empty where the run logged no wall times (runs from before they were)."""
+    try:
+        wall_times = read_scalar_log(d / WALL_TIME_LOG) if (d / WALL_TIME_LOG).is_file() else []
+    except ValueError as err:
+        return f"wall-time log unreadable: {err}"
+    speed = training_speed(wall_times)
+    if speed is None:
+        return ""
+    (prev_step, _), (step, logged_at) = wall_times[-2:]
+    idle = now - logged_at
+    if idle > max(60.0, 10 * abs(step - prev_step) / speed):
+        return f"{speed:.1f} steps/s until its last log, {_duration(idle)} ago"
+    left = f", about {_duration((total - step) / speed)} of training left" if total and total > step else ""
+    return f"{speed:.1f} steps/s{left}"
+
+
+def run_progress(run: Run, results_dir: Path, now: float | None = None) -> str:
     """How far a started run has got, from its records: the last training step logged (of
-    its ``train.steps``, when fixed), the snapshots evaluated and whether the final policy was."""
+    its ``train.steps``, when fixed), its recent speed and the training time left at that
+    speed, the snapshots evaluated and whether the final policy was. ``now``: Unix seconds
+    (default: the clock)."""
     from gap_rl.grid.episodes import snapshot_step
 
     d = results_dir / run.id
     parts = []
     try:
-        logged = read_loss_log(d / LOSS_LOG) if (d / LOSS_LOG).is_file() else []
+        logged = read_scalar_log(d / LOSS_LOG) if (d / LOSS_LOG).is_file() else []
     except ValueError as err:
         parts.append(f"loss log unreadable: {err}")
     else:
         if logged:
             total = (run.config.get("train") or {}).get("steps")
             parts.append(f"step {logged[-1][0]:,}" + (f" of {total:,}" if total else ""))
+            speed = _speed_and_time_left(d, total, time.time() if now is None else now)
+            if speed:
+                parts.append(speed)
     evaluated = sorted(s for s in map(snapshot_step, d.glob("eval_step_*.json")) if s is not None)
     if evaluated:
         parts.append("snapshots evaluated at " + ", ".join(f"{s:,}" for s in evaluated))

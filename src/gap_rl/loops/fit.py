@@ -4,7 +4,9 @@ The loss is a TorchRL ``LossModule``; its ``loss_*`` entries are summed. Batches
 from a TorchRL replay buffer and are moved to ``device`` (a no-op when the buffer keeps
 its storage there). The loop checkpoints every ``checkpoint_every`` steps and
 resumes from the last checkpoint, restoring RNG states so a killed run finishes with
-the same weights as an unbroken one.
+the same weights as an unbroken one. With a logger, each logged step also logs
+``<desc>/wall_time`` (Unix seconds when it was logged), from which a run's speed and time
+left are read while it trains (``gap_rl.grid.runner.run_progress``).
 """
 
 from __future__ import annotations
@@ -167,6 +169,7 @@ def fit(
             if logger is not None:
                 for k, v in last.items():
                     logger.log_scalar(f"{desc}/{k}", v, step=done)
+                logger.log_scalar(f"{desc}/wall_time", time.time(), step=done)
         if snapshot is not None and done in cfg.snapshot_at:
             snapshot(done, ema.averaged if ema is not None else loss_module)
         if done % cfg.checkpoint_every == 0 or done == cfg.steps or done in cfg.snapshot_at:
