@@ -106,8 +106,8 @@ def test_a_record_without_consecutive_seeds_is_reported_not_raised(tmp_path):
     assert out["status"] == "failed" and "consecutive 'seeds'" in out["error"]
 
 
-def _staged_run(root: Path, method: str, stages: list[list[bool]]) -> None:
-    cfg = run_config(method)
+def _staged_run(root: Path, method: str, stages: list[list[bool]], seed: int = 0) -> None:
+    cfg = run_config(method, seed)
     run = grid_run(cfg)
     success = [False] * len(stages)
     record = {**evaluation_record(run.id, 100, success), "stage_names": NAMES, "episode_stages": stages,
@@ -128,3 +128,30 @@ def test_the_report_compares_two_methods_stage_by_stage_on_their_shared_episodes
     assert sorted(lines) == NAMES
     assert "| +0.500 |" in lines["can_grasped"] and "| +0.250 |" in lines["can_lifted"]
     assert "| +0.000 |" in lines["can_over_goal"] and lines["can_grasped"].endswith("| yes |")
+
+
+def test_the_report_pools_each_points_stages_over_the_seeds_that_evaluated_it(tmp_path):
+    _staged_run(tmp_path, "gap", [[True, True, False], [True, False, False], [False] * 3, [False] * 3], seed=0)
+    make_report(tmp_path, plots=False)
+    assert "pooled over seeds" not in (tmp_path / "report" / "report.md").read_text()  # one seed: nothing to pool
+
+    _staged_run(tmp_path, "gap", [[True, True, True], [True, True, False], [True, False, False], [False] * 3], seed=1)
+    _staged_run(tmp_path, "ss", [[False] * 3] * 4, seed=0)
+    make_report(tmp_path, plots=False)
+    text = (tmp_path / "report" / "report.md").read_text()
+    pooled = text.split("### Stages reached, pooled over seeds")[1].split("###")[0]
+    rows = [line for line in pooled.splitlines() if line.startswith("| can |")]
+    assert len(rows) == 1, rows  # SS has one seed: only GAP's point is pooled
+    assert "| 0, 1 | – | 8 | 5/8 [0.31, 0.86] | 3/8 [0.14, 0.69] | 1/8 [0.02, 0.47] |" in rows[0]
+
+
+def test_pooling_refuses_seeds_that_record_different_stages(tmp_path):
+    from gap_rl.grid.report.tables import pooled_stage_rows
+
+    def result(seed, names):
+        ev = {"step": 2000, "episodes": 2, "stage_names": names, "stage_counts": {n: 1 for n in names},
+              "episode_stages": [[True] * len(names), [False] * len(names)], "seeds": [100, 101]}
+        return {"config": run_config("gap", seed), "stages_reached": [ev]}
+
+    with pytest.raises(ValueError, match="different stages"):
+        pooled_stage_rows([result(0, NAMES), result(1, NAMES[:2])])

@@ -9,7 +9,8 @@ from gap_rl.grid.report.loading import Results
 from gap_rl.grid.spec import dotted_paths
 from gap_rl.grid.report.tables import (
     RANDOM_BANNER, TASK_NAMES, Cell, _cell_text, _expected_seeds, _ms, _row_sort_key, backbone_description,
-    base_label, curve_rows, difference_rows, interval_rows, row_label, row_paths, stage_difference_rows, stage_rows,
+    base_label, curve_rows, difference_rows, interval_rows, pooled_stage_rows, row_label, row_paths,
+    stage_difference_rows, stage_rows,
 )
 
 
@@ -233,6 +234,26 @@ def _md_curve(results, banner) -> list[str]:
     return out
 
 
+def _md_stage_tables(rows: list[dict], seeds_header: str, seeds_text) -> list[str]:
+    """One table per task of :func:`stage_rows`-shaped rows; ``seeds_text(row)`` fills the
+    seeds column."""
+    out = []
+    for task in sorted({r["task"] for r in rows}):
+        task_rows = sorted((r for r in rows if r["task"] == task),
+                           key=lambda r: (r["num_demos"], r["label"], seeds_text(r), r["step"] or 0, r["final"]))
+        names = [name for name, *_ in task_rows[0]["stages"]]
+        out += [f"| Task | N | Method | {seeds_header} | training steps | episodes | "
+                + " | ".join(f"`{n}`" for n in names) + " |",
+                "|---|---|---|---|---|---|" + "---|" * len(names)]
+        for r in task_rows:
+            step = "–" if r["step"] is None else f"{r['step']:,}"
+            cells = " | ".join(f"{k}/{r['episodes']} [{lo:.2f}, {hi:.2f}]" for _, k, lo, hi in r["stages"])
+            out.append(f"| {task} | {r['num_demos']} | {r['label']} | {seeds_text(r)} | {step} | {r['episodes']} "
+                       f"| {cells} |")
+        out.append("")
+    return out
+
+
 def _md_stages(results, banner) -> list[str]:
     rows = stage_rows(results)
     if not rows:
@@ -242,17 +263,13 @@ def _md_stages(results, banner) -> list[str]:
         out += [f"> **{RANDOM_BANNER}**", ""]
     out += ["Episodes that reached each of the task's stages on the way to success (`gap_rl.envs.stages`), "
             "on the same episodes as the success rates; interval: Wilson 95%.", ""]
-    for task in sorted({r["task"] for r in rows}):
-        task_rows = sorted((r for r in rows if r["task"] == task),
-                           key=lambda r: (r["num_demos"], r["label"], str(r["seed"]), r["step"] or 0, r["final"]))
-        names = [name for name, *_ in task_rows[0]["stages"]]
-        out += ["| Task | N | Method | seed | training steps | episodes | " + " | ".join(f"`{n}`" for n in names) + " |",
-                "|---|---|---|---|---|---|" + "---|" * len(names)]
-        for r in task_rows:
-            step = "–" if r["step"] is None else f"{r['step']:,}"
-            cells = " | ".join(f"{k}/{r['episodes']} [{lo:.2f}, {hi:.2f}]" for _, k, lo, hi in r["stages"])
-            out.append(f"| {task} | {r['num_demos']} | {r['label']} | {r['seed']} | {step} | {r['episodes']} | {cells} |")
-        out.append("")
+    out += _md_stage_tables(rows, "seed", lambda r: str(r["seed"]))
+    pooled = pooled_stage_rows(results)
+    if pooled:
+        out += ["### Stages reached, pooled over seeds", "",
+                "The rows above summed over the training seeds that evaluated the same point; "
+                "interval: Wilson 95% on the pooled episodes.", ""]
+        out += _md_stage_tables(pooled, "seeds", lambda r: ", ".join(str(s) for s in r["seeds"]))
     diffs = stage_difference_rows(results)
     if diffs:
         out += ["### Differences in stages reached", "",

@@ -382,6 +382,30 @@ def stage_rows(results: list[dict]) -> list[dict]:
     return out
 
 
+def pooled_stage_rows(results: list[dict]) -> list[dict]:
+    """:func:`stage_rows` summed over training seeds, per task, demo count, method row and
+    training steps, with Wilson 95% intervals on the pooled episodes; only points that
+    several seeds evaluated (one seed's row is already in :func:`stage_rows`)."""
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for r in stage_rows(results):
+        groups[(r["task"], r["num_demos"], r["label"], r["step"], r["final"])].append(r)
+    out = []
+    for (task, n, label, step, final), rows in groups.items():
+        if len(rows) < 2:
+            continue
+        names = [name for name, *_ in rows[0]["stages"]]
+        if any([name for name, *_ in r["stages"]] != names for r in rows):
+            raise ValueError(f"{task}, {label}: the seeds' evaluations record different stages "
+                             f"({sorted({tuple(name for name, *_ in r['stages']) for r in rows})}); "
+                             "expected the same stage names for every seed")
+        episodes = sum(r["episodes"] for r in rows)
+        counts = [sum(r["stages"][k][1] for r in rows) for k in range(len(names))]
+        out.append({"task": task, "num_demos": n, "label": label, "step": step, "final": final,
+                    "seeds": sorted((r["seed"] for r in rows), key=str), "episodes": episodes,
+                    "stages": [(name, c, *wilson_interval(c, episodes)) for name, c in zip(names, counts)]})
+    return out
+
+
 def stage_difference_rows(results: list[dict]) -> list[dict]:
     """Per stage, the share of episodes that reached it for a method minus its reference
     (the pairs of :func:`comparisons`), per task, demo count and training steps, with a
