@@ -44,15 +44,17 @@ def add_device_arg(p) -> None:
 
 def _user_errors() -> tuple[type[BaseException], ...]:
     """What a command's input can cause: a missing file or folder, a malformed demo file, a config
-    value, device or task name that is refused. Each names the file, key or value it is about."""
+    value, device or task name that is refused, a bad ``GAP_RL_CPU_ISA``. Each names the file, key
+    or value it is about."""
     from gap_rl.config import ConfigError
     from gap_rl.data import DemoDataError
     from gap_rl.devices import DeviceError
     from gap_rl.envs.registry import TaskSpecError
     from gap_rl.envs.tasks import UnknownTaskError
+    from gap_rl.numerics import CpuIsaError
 
     return (FileNotFoundError, NotADirectoryError, DemoDataError, ConfigError, DeviceError, TaskSpecError,
-            UnknownTaskError)
+            UnknownTaskError, CpuIsaError)
 
 
 def reports_user_errors(prog: str, also: tuple[type[BaseException], ...] = ()):

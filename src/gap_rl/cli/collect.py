@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from gap_rl.cli._common import reports_user_errors
+from gap_rl.numerics import pin_cpu_isa
 from gap_rl.data.collection import FRAME_SOURCES, collect
 
 __all__ = ["main"]
@@ -47,6 +48,7 @@ def _parser() -> argparse.ArgumentParser:
 @reports_user_errors("gap-collect")
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    pin_cpu_isa()  # before PyTorch's first operation: gap_rl.numerics
     try:
         report = collect(
             args.task, args.num_demos, args.out, seed=args.seed, image_size=args.image_size,

@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 
 from gap_rl.cli._common import add_device_arg, reports_user_errors
+from gap_rl.numerics import pin_cpu_isa
 from gap_rl.config import DataConfig, EvalConfig, PolicyConfig
 
 # the run config's defaults are this command's defaults
@@ -54,6 +55,7 @@ def main(argv=None) -> int:
     p.add_argument("--videos", help="folder for episode videos (MP4)")
     p.add_argument("--num-videos", type=int, default=2)
     args = p.parse_args(argv)
+    pin_cpu_isa()  # before PyTorch's first operation: gap_rl.numerics
 
     from gap_rl.atomic import atomic_write_json
     from gap_rl.envs import get_task, make_env

@@ -16,6 +16,7 @@ import json
 import sys
 
 from gap_rl.cli._common import add_backbone_args, add_device_arg, backbone_config, reports_user_errors
+from gap_rl.numerics import pin_cpu_isa
 from gap_rl.config import AdapterConfig, ProxyConfig
 from gap_rl.objectives import GAP_TERMS
 
@@ -49,6 +50,7 @@ def main(argv=None) -> int:
     add_backbone_args(p)
     add_device_arg(p)
     args = p.parse_args(argv)
+    pin_cpu_isa()  # before PyTorch's first operation: gap_rl.numerics
 
     from torchrl.record.loggers.csv import CSVLogger
 

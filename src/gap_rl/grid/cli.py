@@ -12,6 +12,7 @@ from pathlib import Path
 from gap_rl.grid.api import ApiUnavailable, load_api, real_api_available
 from gap_rl.devices import DeviceError, check_device_name
 from gap_rl.grid.spec import GridError, filter_runs, keys_no_run_sets, load_grid, parse_filters, with_where
+from gap_rl.numerics import CpuIsaError, pin_cpu_isa
 
 __all__ = ["run_main", "report_main", "more_episodes_main", "stage_eval_main", "export_runs_main",
            "compare_runs_main"]
@@ -25,6 +26,17 @@ def _add_selection_args(p: argparse.ArgumentParser) -> None:
                         "'any of', different keys must all match")
     p.add_argument("--results-root", type=Path, default=Path("results"),
                    help="results go to <results-root>/<grid name>/ (default results/)")
+
+
+def _pin_cpu_isa() -> bool:
+    """:func:`gap_rl.numerics.pin_cpu_isa` for a command that produces results; a bad
+    ``GAP_RL_CPU_ISA`` is printed as the command's error (False)."""
+    try:
+        pin_cpu_isa()
+    except CpuIsaError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return False
+    return True
 
 
 def _run_parser() -> argparse.ArgumentParser:
@@ -140,6 +152,8 @@ def _existing_results_dir(results_root: Path, grid) -> Path:
 @_command
 def run_main(argv: list[str] | None = None) -> int:
     args = _run_parser().parse_args(argv)
+    if not _pin_cpu_isa():
+        return 2
     if args.no_progress:
         _silence_progress_bars()
     try:
@@ -246,6 +260,8 @@ def more_episodes_main(argv: list[str] | None = None) -> int:
                    help="episodes each finished run should have in all (the grid's evaluation included)")
     _add_evaluation_args(p)
     args = p.parse_args(argv)
+    if not _pin_cpu_isa():
+        return 2
     selected = _evaluated_runs(args)
     if selected is None:
         return 2
@@ -284,6 +300,8 @@ def stage_eval_main(argv: list[str] | None = None) -> int:
     _add_selection_args(p)
     _add_evaluation_args(p)
     args = p.parse_args(argv)
+    if not _pin_cpu_isa():
+        return 2
     selected = _evaluated_runs(args)
     if selected is None:
         return 2

@@ -16,6 +16,8 @@ import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor
 from concurrent.futures import wait as futures_wait
 
+from gap_rl.numerics import cpu_isa_env
+
 __all__ = ["InlineLauncher", "ProcessLauncher", "RayLauncher", "make_launcher", "run_all", "RayUnavailable"]
 
 
@@ -168,7 +170,10 @@ class RayLauncher:
                 kwargs["address"] = address
             ray.init(**kwargs)
             self._owns = True
-        self._remote = ray.remote(_ray_call).options(num_cpus=num_cpus, num_gpus=num_gpus, max_retries=0)
+        # Ray's workers do not inherit this process's environment: the CPU pin goes with each task
+        pinned = {key: value for key, value in cpu_isa_env().items() if value is not None}
+        self._remote = ray.remote(_ray_call).options(num_cpus=num_cpus, num_gpus=num_gpus, max_retries=0,
+                                                     runtime_env={"env_vars": pinned})
         self.capacity = capacity or 10**9  # Ray queues what the cluster cannot start yet
         self._args = {}
 

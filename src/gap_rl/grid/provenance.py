@@ -10,6 +10,7 @@ import sys
 from importlib import metadata
 
 from gap_rl.grid.spec import REPO_ROOT
+from gap_rl.numerics import cpu_numerics
 
 # distribution name -> key in result.json
 PACKAGES = {
@@ -113,6 +114,7 @@ def host_info() -> dict:
                 info["cuda_device"] = torch.cuda.get_device_name(0)
                 info["cuda_version"] = torch.version.cuda
             info["torch_threads"] = torch.get_num_threads()
+            info["cpu_numerics"] = cpu_numerics()
         except Exception:  # noqa: BLE001 - host info is best effort
             pass
     return info
