@@ -33,6 +33,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from gap_rl.numerics import pin_cpu_isa
+
 
 @dataclass(frozen=True)
 class View:
@@ -237,6 +239,7 @@ def main(argv=None) -> int:
                          "nut; 4: a cube); 0 (default): positions only")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
+    pin_cpu_isa()  # before PyTorch's first operation: gap_rl.numerics
     if args.yaw < 0:
         raise SystemExit(f"--yaw {args.yaw}: expected 0 (no yaw) or a symmetry order N >= 1")
     cameras = args.camera or ["agentview"]
