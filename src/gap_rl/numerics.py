@@ -3,16 +3,17 @@
 PyTorch's own kernels (ATen), oneDNN (convolutions) and MKL (matrix products) each choose
 their code path from the CPU they find; the AVX-512 and AVX2 paths round differently in the
 last bits, and thousands of training steps grow that into other weights and other episodes.
-Measured on this project's machines: the default grid's Lift GAP adapter (3,000 steps, same
-demos bit for bit) came out with other weights on an AVX-512 host than on the AVX2 hosts
-that trained every recorded run; the same AVX-512 host, pinned to AVX2 with
+Measured on this project's machines: the default grid's Lift GAP adapter (3,000 steps, the
+same demos bit for bit) came out with other weights on an AVX-512 host than on the AVX2
+hosts that trained the recorded runs; the same AVX-512 host, pinned to AVX2 with
 :data:`PINNED_ENV`, reproduced the AVX2 hosts' weights exactly.
 
 So the commands that produce results (``bench/run.py``, ``bench/more_episodes.py``,
-``bench/stage_eval.py``, ``bench/placement_probe.py``, the ``gap-*`` programs) call :func:`pin_cpu_isa` before PyTorch runs
-anything, and each result records :func:`cpu_numerics`. ``GAP_RL_CPU_ISA=native`` opts out
-(each host's fastest path; results then repeat only on the same kind of CPU). A variable of
-:data:`PINNED_ENV` the user set already is left as it is. GPUs are not affected.
+``bench/stage_eval.py``, ``bench/placement_probe.py``, the ``gap-*`` programs) call
+:func:`pin_cpu_isa` before PyTorch runs anything, and each result records
+:func:`cpu_numerics`. ``GAP_RL_CPU_ISA=native`` opts out (each host's fastest path; results
+then repeat only on the same kind of CPU). A variable of :data:`PINNED_ENV` the user set
+already is left as it is. GPU kernels are not affected.
 """
 
 from __future__ import annotations

@@ -16,8 +16,8 @@ import sys
 from pathlib import Path
 
 from gap_rl.cli._common import reports_user_errors
-from gap_rl.numerics import pin_cpu_isa
 from gap_rl.data.collection import FRAME_SOURCES, collect
+from gap_rl.numerics import pin_cpu_isa
 
 __all__ = ["main"]
 

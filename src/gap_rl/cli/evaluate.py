@@ -22,8 +22,8 @@ import sys
 from pathlib import Path
 
 from gap_rl.cli._common import add_device_arg, reports_user_errors
-from gap_rl.numerics import pin_cpu_isa
 from gap_rl.config import DataConfig, EvalConfig, PolicyConfig
+from gap_rl.numerics import pin_cpu_isa
 
 # the run config's defaults are this command's defaults
 EVAL, DATA, POLICY = EvalConfig(), DataConfig(), PolicyConfig()

@@ -16,8 +16,8 @@ import json
 import sys
 
 from gap_rl.cli._common import add_backbone_args, add_device_arg, backbone_config, reports_user_errors
-from gap_rl.numerics import pin_cpu_isa
 from gap_rl.config import AdapterConfig, ProxyConfig
+from gap_rl.numerics import pin_cpu_isa
 from gap_rl.objectives import GAP_TERMS
 
 # the run config's defaults are this command's defaults

@@ -17,9 +17,9 @@ import json
 import sys
 
 from gap_rl.cli._common import add_backbone_args, add_device_arg, backbone_config, reports_user_errors
-from gap_rl.numerics import pin_cpu_isa
 from gap_rl.config import AdapterConfig, PolicyConfig, TrainConfig
 from gap_rl.methods import INIT_FROM_PRETRAINED, METHODS
+from gap_rl.numerics import pin_cpu_isa
 
 # the run config's defaults are this command's defaults
 TRAIN, ADAPTER, POLICY = TrainConfig(), AdapterConfig(), PolicyConfig()
