@@ -93,11 +93,16 @@ def test_a_pin_after_pytorchs_first_operation_warns_and_records_what_the_process
         assert late["warnings"] == []
 
 
-def test_bench_run_refuses_an_unknown_choice_naming_the_variable(monkeypatch, capsys):
-    from gap_rl.grid.cli import run_main
+@pytest.mark.parametrize("command, argv", [
+    ("run_main", ["--grid", "smoke", "--dry-run"]),
+    ("more_episodes_main", ["--grid", "smoke", "--total", "40"]),
+    ("stage_eval_main", ["--grid", "smoke"]),
+])
+def test_grid_commands_refuse_an_unknown_choice_naming_the_variable(monkeypatch, capsys, tmp_path, command, argv):
+    from gap_rl.grid import cli
 
     monkeypatch.setenv(ISA_SWITCH, "fastest")
-    assert run_main(["--grid", "smoke", "--dry-run"]) == 2
+    assert getattr(cli, command)([*argv, "--results-root", str(tmp_path)]) == 2
     assert f"{ISA_SWITCH}='fastest'" in capsys.readouterr().err
 
 

@@ -105,8 +105,10 @@ def _add_evaluation_args(p: argparse.ArgumentParser) -> None:
 
 
 def _evaluated_runs(args) -> tuple | None:
-    """``(grid, runs, results folder)`` for a command of :func:`_add_evaluation_args`, or
-    None after printing why there are none."""
+    """``(grid, runs, results folder)`` for a command of :func:`_add_evaluation_args`, its CPU
+    numerics pinned first (it produces results), or None after printing why there are none."""
+    if not _pin_cpu_isa():
+        return None
     if args.no_progress:
         _silence_progress_bars()
     try:
@@ -260,8 +262,6 @@ def more_episodes_main(argv: list[str] | None = None) -> int:
                    help="episodes each finished run should have in all (the grid's evaluation included)")
     _add_evaluation_args(p)
     args = p.parse_args(argv)
-    if not _pin_cpu_isa():
-        return 2
     selected = _evaluated_runs(args)
     if selected is None:
         return 2
@@ -300,8 +300,6 @@ def stage_eval_main(argv: list[str] | None = None) -> int:
     _add_selection_args(p)
     _add_evaluation_args(p)
     args = p.parse_args(argv)
-    if not _pin_cpu_isa():
-        return 2
     selected = _evaluated_runs(args)
     if selected is None:
         return 2
