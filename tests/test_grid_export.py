@@ -101,6 +101,20 @@ def test_an_export_reads_back_as_results_the_report_and_the_grid_accept(tmp_path
     assert [run_status(r, back) for r in runs] == ["done"] * 4
 
 
+def test_an_export_copied_back_into_results_exports_again_with_every_record(tmp_path):
+    """The way to resume a grid on a machine without its results: copy the committed exports
+    into results/<grid>/, run the grid, export it all again. The copied-back runs hold their
+    records under the exported names, and must not lose them (policy.json, scalars/)."""
+    run = _finished_run(tmp_path / "results", _cfg("gap"), [True, False, False, True])
+    first = export_run(tmp_path / "results" / run.id, tmp_path / "docs")
+    back = tmp_path / "fresh_results" / run.id
+    shutil.copytree(first, back)
+    again = export_run(back, tmp_path / "docs_again")
+    assert _files(again) == RECORDS
+    for name in RECORDS:
+        assert (again / name).read_bytes() == (first / name).read_bytes(), name
+
+
 def test_the_command_exports_a_grids_selected_runs(tmp_path, capsys):
     grid_file = tmp_path / "g.yaml"
     grid_file.write_text(json.dumps({"name": "g", "base": _cfg("gap"), "axes": {"method": ["gap", "ss"]}}))

@@ -27,15 +27,16 @@ from gap_rl.grid.spec import Run
 
 __all__ = ["ExportSummary", "export_run", "export_runs", "record_files"]
 
-# source path inside a run folder (or glob) -> path inside the exported run
+# path inside the exported run -> where a run folder holds it: its own name first, then its
+# exported name (an exported run copied back into results/<grid>/, which then exports again)
 _RECORDS = {
-    "config.json": "config.json",
-    "result.json": "result.json",
-    "eval.json": "eval.json",
-    "policy/policy.json": "policy.json",
+    "config.json": ("config.json",),
+    "result.json": ("result.json",),
+    "eval.json": ("eval.json",),
+    "policy.json": ("policy/policy.json", "policy.json"),
 }
 _RECORD_GLOBS = ("eval_step_*.json", "more_episodes/*.json")
-_RECORD_TREES = {"train/scalars": "scalars"}
+_RECORD_TREES = {"scalars": ("train/scalars", "scalars")}
 
 
 @dataclass
@@ -48,12 +49,16 @@ class ExportSummary:
 
 def record_files(run_dir: Path) -> dict[Path, Path]:
     """The run's record files: source path -> path relative to the exported run."""
-    files = {run_dir / src: Path(dst) for src, dst in _RECORDS.items() if (run_dir / src).is_file()}
+    files = {}
+    for dst, sources in _RECORDS.items():
+        src = next((run_dir / s for s in sources if (run_dir / s).is_file()), None)
+        if src is not None:
+            files[src] = Path(dst)
     for pattern in _RECORD_GLOBS:
         files.update({f: f.relative_to(run_dir) for f in sorted(run_dir.glob(pattern)) if f.is_file()})
-    for src, dst in _RECORD_TREES.items():
-        tree = run_dir / src
-        if tree.is_dir():
+    for dst, sources in _RECORD_TREES.items():
+        tree = next((run_dir / s for s in sources if (run_dir / s).is_dir()), None)
+        if tree is not None:
             files.update({f: Path(dst) / f.relative_to(tree) for f in sorted(tree.rglob("*")) if f.is_file()})
     return files
 
