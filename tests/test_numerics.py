@@ -120,3 +120,23 @@ def test_ray_tasks_get_the_pin_though_ray_workers_do_not_inherit_the_environment
     finally:
         ray.shutdown()
     assert seen == {ISA_SWITCH: None, **PINNED_ENV}
+
+
+COMMAND_PROCESS = textwrap.dedent("""
+    import importlib, sys
+    importlib.import_module(sys.argv[1])  # what `gap-<command>` and `python -m gap_rl.<command>` load first
+    import torch
+    torch.ones(2) + 1
+    print(torch.backends.cpu.get_cpu_capability())
+""")
+
+
+@pytest.mark.parametrize("module", ["gap_rl.cli.collect", "gap_rl.cli.pretrain", "gap_rl.cli.train",
+                                    "gap_rl.cli.evaluate", "gap_rl.evaluate"])
+def test_a_gap_program_is_pinned_though_its_imports_run_pytorch_first(module):
+    """The programs' modules import tensordict, whose import runs PyTorch's first operation, before
+    their ``main`` can pin: without the pin at ``gap_rl.cli``'s import an AVX-512 host ran them unpinned."""
+    out = subprocess.run([sys.executable, "-W", "error::UserWarning", "-c", COMMAND_PROCESS, module],
+                         env=_clean_env(), capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] in ("DEFAULT", "AVX2")

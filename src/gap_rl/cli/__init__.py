@@ -12,4 +12,16 @@ Each module has ``main(argv=None) -> int`` (the exit status) and keeps its impor
 torch, simulators and models inside ``main`` where it can, so ``--help`` is quick. The
 work itself lives in the library (:mod:`gap_rl.data.collection`, :mod:`gap_rl.loops`,
 :mod:`gap_rl.viz`); the ``gap-*`` names are ``[project.scripts]`` in pyproject.toml.
+
+Importing this package pins the CPU instruction set (:mod:`gap_rl.numerics`): the programs'
+modules import tensordict and torchrl, whose imports run PyTorch's first operation, after
+which a pin no longer holds for the process itself. A bad ``GAP_RL_CPU_ISA`` is left to
+each program's ``main``, which pins again and reports it as the user's error.
 """
+
+from gap_rl.numerics import CpuIsaError, pin_cpu_isa
+
+try:
+    pin_cpu_isa()
+except CpuIsaError:
+    pass  # reported by the program's main(), as its error

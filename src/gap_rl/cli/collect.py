@@ -48,7 +48,7 @@ def _parser() -> argparse.ArgumentParser:
 @reports_user_errors("gap-collect")
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    pin_cpu_isa()  # before PyTorch's first operation: gap_rl.numerics
+    pin_cpu_isa()  # a bad GAP_RL_CPU_ISA is the user's error; the pin itself came with gap_rl.cli
     try:
         report = collect(
             args.task, args.num_demos, args.out, seed=args.seed, image_size=args.image_size,

@@ -55,7 +55,7 @@ def main(argv=None) -> int:
     p.add_argument("--videos", help="folder for episode videos (MP4)")
     p.add_argument("--num-videos", type=int, default=2)
     args = p.parse_args(argv)
-    pin_cpu_isa()  # before PyTorch's first operation: gap_rl.numerics
+    pin_cpu_isa()  # a bad GAP_RL_CPU_ISA is the user's error; the pin itself came with gap_rl.cli
 
     from gap_rl.atomic import atomic_write_json
     from gap_rl.envs import get_task, make_env

@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     add_backbone_args(p)
     add_device_arg(p)
     args = p.parse_args(argv)
-    pin_cpu_isa()  # before PyTorch's first operation: gap_rl.numerics
+    pin_cpu_isa()  # a bad GAP_RL_CPU_ISA is the user's error; the pin itself came with gap_rl.cli
 
     import torch
     from torchrl.record.loggers.csv import CSVLogger
