@@ -15,13 +15,16 @@ work itself lives in the library (:mod:`gap_rl.data.collection`, :mod:`gap_rl.lo
 
 Importing this package pins the CPU instruction set (:mod:`gap_rl.numerics`): the programs'
 modules import tensordict and torchrl, whose imports run PyTorch's first operation, after
-which a pin no longer holds for the process itself. A bad ``GAP_RL_CPU_ISA`` is left to
-each program's ``main``, which pins again and reports it as the user's error.
+which a pin no longer holds for the process itself. Each program that produces results
+pins again in ``main``: that reports a bad ``GAP_RL_CPU_ISA`` as the user's error and warns
+where PyTorch had chosen its kernels before this package was imported.
 """
+
+import os
 
 from gap_rl.numerics import CpuIsaError, pin_cpu_isa
 
 try:
-    pin_cpu_isa()
+    pin_cpu_isa(os.environ)  # given the environment, it only sets it: main() warns if PyTorch chose already
 except CpuIsaError:
     pass  # reported by the program's main(), as its error
