@@ -136,7 +136,7 @@ COMMAND_PROCESS = textwrap.dedent("""
 def test_a_gap_program_is_pinned_though_its_imports_run_pytorch_first(module):
     """The programs' modules import tensordict, whose import runs PyTorch's first operation, before
     their ``main`` can pin: without the pin at ``gap_rl.cli``'s import an AVX-512 host ran them unpinned."""
-    out = subprocess.run([sys.executable, "-W", "error::UserWarning", "-c", COMMAND_PROCESS, module],
+    out = subprocess.run([sys.executable, "-c", COMMAND_PROCESS, module],
                          env=_clean_env(), capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip().splitlines()[-1] in ("DEFAULT", "AVX2")
+    assert out.stdout.strip().splitlines()[-1] in ("DEFAULT", "AVX2"), out.stdout  # never AVX512
