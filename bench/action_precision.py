@@ -35,6 +35,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from gap_rl.numerics import CpuIsaError, pin_cpu_isa
+
 
 def _read_demos(demo_file: Path, count: int) -> list[tuple[int, np.ndarray]]:
     """``(env seed, actions)`` of the file's first ``count`` demos, read once."""
@@ -146,6 +148,10 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, help="write the result JSON here")
     args = p.parse_args(argv)
+    try:
+        pin_cpu_isa()  # before PyTorch's first operation: the teacher-forced error runs the policy
+    except CpuIsaError as err:
+        p.error(str(err))
     if args.policy is None and args.error is None:
         p.error("give --policy (to measure the error) or --error")
     if not args.demos.is_file():

@@ -9,10 +9,10 @@ hosts that trained the recorded runs; the same AVX-512 host, pinned to AVX2 with
 :data:`PINNED_ENV`, reproduced the AVX2 hosts' weights exactly.
 
 So the commands that produce results (``bench/run.py``, ``bench/more_episodes.py``,
-``bench/stage_eval.py``, ``bench/placement_probe.py``, the ``gap-*`` programs, which
-:mod:`gap_rl.cli` pins as it is imported) call :func:`pin_cpu_isa` before PyTorch runs
-anything, and each result records
-:func:`cpu_numerics`. ``GAP_RL_CPU_ISA=native`` opts out (each host's fastest path; results
+``bench/stage_eval.py``, ``bench/placement_probe.py``, ``bench/action_precision.py``, the
+``gap-*`` programs, which :mod:`gap_rl.cli` pins as it is imported) call :func:`pin_cpu_isa`
+before PyTorch runs anything, and each result records :func:`cpu_numerics`.
+``GAP_RL_CPU_ISA=native`` opts out (each host's fastest path; results
 then repeat only on the same kind of CPU). A variable of :data:`PINNED_ENV` the user set
 already is left as it is. GPU kernels are not affected.
 """
