@@ -8,6 +8,7 @@ import torch
 from gap_rl import evaluate as evaluate_cli
 from gap_rl import pretrain as pretrain_cli
 from gap_rl import train as train_cli
+from gap_rl.config import PolicyConfig, TrainConfig
 from gap_rl.data import DemoWriter
 from gap_rl.data.synthetic import ENTITIES, synthetic_episodes
 from gap_rl.policy.io import load_policy
@@ -56,6 +57,17 @@ def test_pretrain_train_evaluate_commands(tmp_path):
     assert result["num_envs"] == 1 and result["device"] in ("cpu", "cuda:0")
     assert result["backbone_provenance"]["pretrained"] is False
     assert len(list((tmp_path / "videos").glob("episode000_*.mp4"))) == 1
+
+    # each result says how it was made: the arguments (defaults too), versions and the host's numerics
+    made = {"pretrain": json.loads((tmp_path / "gap" / "command.json").read_text()),
+            "train": json.loads((tmp_path / "pol" / "command.json").read_text()), "evaluate": result["command"]}
+    assert made["pretrain"]["args"]["delta_min"] == 0.1 and made["pretrain"]["args"]["seed"] == 0
+    assert made["train"]["args"]["num_demos"] == 2 and made["train"]["args"]["lr"] == TrainConfig().lr
+    assert made["evaluate"]["args"]["inference_steps"] == 2 and made["evaluate"]["args"]["execute"] == PolicyConfig().execute
+    for name, record in made.items():
+        assert record["program"] == f"gap-{name}"
+        assert record["versions"]["torch"] and record["versions"]["torchrl"]
+        assert record["host"]["cpu_numerics"]["capability"] in ("DEFAULT", "AVX2")
 
 
 @pytest.mark.slow

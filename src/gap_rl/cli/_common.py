@@ -78,3 +78,12 @@ def reports_user_errors(prog: str, also: tuple[type[BaseException], ...] = ()):
         return run
 
     return decorate
+
+
+def command_record(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict:
+    """What a command's result records of how it was made: the program, every argument (defaults
+    included: the config and seeds) and :func:`gap_rl.grid.provenance.software_record` (package
+    versions, git state, the host and its CPU numerics)."""
+    from gap_rl.grid.provenance import software_record
+
+    return {"program": p.prog, "args": vars(args), **software_record()}

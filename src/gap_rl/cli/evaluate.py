@@ -7,8 +7,9 @@ Episodes use seeds ``seed, seed + 1, ...`` so two policies meet the same initial
 states; each episode's diffusion noise is seeded with its episode seed too, so
 ``--num-envs N`` (N episodes side by side, one batched policy call) runs the same
 episodes. Success is success-once (any step); for a task with stages the record also
-says which ones each episode reached (``episode_stages``, ``stage_counts``). Videos show
-both cameras side by side.
+says which ones each episode reached (``episode_stages``, ``stage_counts``), and
+``command`` how it was made (the arguments, package versions, git state and host). Videos
+show both cameras side by side.
 
 (``python -m gap_rl.evaluate`` is the same command.)
 """
@@ -21,7 +22,7 @@ import json
 import sys
 from pathlib import Path
 
-from gap_rl.cli._common import add_device_arg, reports_user_errors
+from gap_rl.cli._common import add_device_arg, command_record, reports_user_errors
 from gap_rl.config import DataConfig, EvalConfig, PolicyConfig
 from gap_rl.numerics import pin_cpu_isa
 
@@ -94,6 +95,7 @@ def main(argv=None) -> int:
         execute=args.execute, device=args.device, on_rollout=on_rollout)
     result["policy"] = str(args.policy)
     result["backbone_provenance"] = meta["backbone"].get("provenance")
+    result["command"] = command_record(p, args)
     if args.out:
         atomic_write_json(args.out, result)
     print(json.dumps({k: result[k] for k in ("success_rate", "successes", "episodes", "stage_counts") if k in result},

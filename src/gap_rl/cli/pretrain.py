@@ -4,7 +4,9 @@
         --backbone vc1 --weights pretrained --steps 10000
 
 Writes ``<out>/adapter`` (see :mod:`gap_rl.models.adapters.io`), a resumable
-checkpoint in ``<out>/train`` (rerun the same command to continue) and CSV logs.
+checkpoint in ``<out>/train`` (rerun the same command to continue), CSV logs and
+``<out>/command.json`` (the arguments, package versions, git state and host,
+:func:`gap_rl.cli._common.command_record`).
 
 (``python -m gap_rl.pretrain`` is the same command.)
 """
@@ -15,7 +17,8 @@ import argparse
 import json
 import sys
 
-from gap_rl.cli._common import add_backbone_args, add_device_arg, backbone_config, reports_user_errors
+from gap_rl.cli._common import (add_backbone_args, add_device_arg, backbone_config, command_record,
+                                reports_user_errors)
 from gap_rl.config import AdapterConfig, ProxyConfig
 from gap_rl.numerics import pin_cpu_isa
 from gap_rl.objectives import GAP_TERMS
@@ -54,6 +57,7 @@ def main(argv=None) -> int:
 
     from torchrl.record.loggers.csv import CSVLogger
 
+    from gap_rl.atomic import atomic_write_json
     from gap_rl.data import dataset_info
     from gap_rl.devices import device_record, resolve_device
     from gap_rl.loops.datasets import (default_cache_dir, demos_with_features, mask_entities, select_entities,
@@ -74,6 +78,7 @@ def main(argv=None) -> int:
     logger = CSVLogger("pretrain", log_dir=args.out)
     summary = pretrain_gap(episodes, entities, args.out, proxy, adapter, backbone_meta=backbone_meta(bb_cfg, backbone),
                            logger=logger, device=device, data=training_demos_record(args.data, len(episodes)))
+    atomic_write_json(f"{args.out}/command.json", command_record(p, args))
     report = {k: summary[k] for k in ("keypoints_before", "keypoints_after") if k in summary}
     print(json.dumps({"adapter": f"{args.out}/adapter", "backbone_pretrained": backbone.provenance["pretrained"],
                       **device_record(device, args.backbone_autocast), **report}, indent=1))

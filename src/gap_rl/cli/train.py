@@ -5,7 +5,8 @@
 
 For ``gap`` / ``policy_pretrain`` the backbone is the one the adapter checkpoint
 records. Writes ``<out>/policy`` (see :mod:`gap_rl.policy.io`), a resumable checkpoint
-in ``<out>/train`` (rerun to continue) and CSV logs.
+in ``<out>/train`` (rerun to continue), CSV logs and ``<out>/command.json`` (the arguments,
+package versions, git state and host, :func:`gap_rl.cli._common.command_record`).
 
 (``python -m gap_rl.train`` is the same command.)
 """
@@ -16,7 +17,8 @@ import argparse
 import json
 import sys
 
-from gap_rl.cli._common import add_backbone_args, add_device_arg, backbone_config, reports_user_errors
+from gap_rl.cli._common import (add_backbone_args, add_device_arg, backbone_config, command_record,
+                                reports_user_errors)
 from gap_rl.config import AdapterConfig, PolicyConfig, TrainConfig
 from gap_rl.methods import INIT_FROM_PRETRAINED, METHODS
 from gap_rl.numerics import pin_cpu_isa
@@ -50,6 +52,7 @@ def main(argv=None) -> int:
     import torch
     from torchrl.record.loggers.csv import CSVLogger
 
+    from gap_rl.atomic import atomic_write_json
     from gap_rl.devices import device_record, resolve_device
     from gap_rl.loops.datasets import CAMERAS, default_cache_dir, policy_inputs
     from gap_rl.loops.train_policy import train_policy
@@ -90,6 +93,7 @@ def main(argv=None) -> int:
     save_policy(f"{args.out}/policy", trained, policy_meta(
         args.method, CAMERAS, channels, episodes, adapter_cfg, policy_cfg, backbone_meta(bb_cfg, reference),
         num_demos=args.num_demos, seed=args.seed, data=str(args.data), image_size=data_info["image_size"]))
+    atomic_write_json(f"{args.out}/command.json", command_record(p, args))
     print(json.dumps({"policy": f"{args.out}/policy", "params": trainable_parameters(policy),
                       "backbone_pretrained": reference.provenance["pretrained"],
                       "last": summary["fit"]["last"], **device_record(device, bb_cfg.get("autocast"))}, indent=1))

@@ -95,6 +95,12 @@ def system_package_versions(names=RENDERER_PACKAGES, query=("dpkg-query", "-W", 
     return out
 
 
+def software_record() -> dict:
+    """What a result records of what made it: package versions, the git state and the host
+    (its CPU numerics included)."""
+    return {"versions": package_versions(), "git": git_state(), "host": host_info()}
+
+
 def host_info() -> dict:
     info = {
         "hostname": socket.gethostname(),

@@ -28,7 +28,7 @@ from typing import Any
 
 from gap_rl.atomic import atomic_write_json
 from gap_rl.grid.api import ExperimentAPI
-from gap_rl.grid.provenance import git_state, host_info, package_versions
+from gap_rl.grid.provenance import host_info, software_record
 from gap_rl.grid.spec import Grid, GridError, Run
 
 __all__ = [
@@ -352,9 +352,7 @@ def execute_run(api: ExperimentAPI, run: Run, grid_name: str, results_dir: str, 
         "device": metrics.get("device"),  # where it ran (device, GPU name, backbone autocast)
         "param_counts": metrics.get("param_counts"),
         "timings": timings,
-        "versions": package_versions(),
-        "git": git_state(),
-        "host": host_info(),
+        **software_record(),
     }
     atomic_write_json(run_dir / "result.json", result)
     err = run_dir / "error.json"
