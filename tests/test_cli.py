@@ -114,6 +114,35 @@ def test_python_dash_m_still_runs_each_command(cmd, monkeypatch, capsys):
     assert ei.value.code == 0 and f"gap-{cmd}" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("cmd", COMMANDS)
+def test_a_commands_help_imports_no_pytorch(cmd):
+    """``--help`` and argument errors come back at once: building the parser imports neither
+    PyTorch nor TorchRL (their import takes seconds), whatever the config's defaults need."""
+    import subprocess
+    import sys
+
+    probe = (f"import sys\nfrom gap_rl.cli.{cmd} import main\ntry:\n    main(['--help'])\n"
+             "except SystemExit:\n    pass\n"
+             "print('LOADED', sorted(m for m in ('torch', 'tensordict', 'torchrl') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    assert f"gap-{cmd}" in out and out.rstrip().endswith("LOADED []"), out[-300:]
+
+
+@pytest.mark.parametrize("package", ["gap_rl.data", "gap_rl.objectives"])
+def test_a_packages_exports_load_from_their_submodules_on_use(package):
+    import importlib
+    import inspect
+
+    pkg = importlib.import_module(package)
+    for name in pkg.__all__:
+        value = getattr(pkg, name)
+        assert name in dir(pkg)
+        if inspect.isclass(value) or inspect.isfunction(value):
+            assert value.__module__.startswith(package + "."), (name, value.__module__)
+    with pytest.raises(AttributeError, match=f"{package}.*no_such_name"):
+        getattr(pkg, "no_such_name")
+
+
 def test_old_import_paths_still_work():
     import gap_rl.cli.collect
     import gap_rl.collect

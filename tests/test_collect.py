@@ -15,7 +15,7 @@ from tensordict import TensorDict
 
 from gap_rl.cli import collect as collect_cli
 from gap_rl.collect import collect
-from gap_rl.data import DemoWriter, read_demos
+from gap_rl.data import DemoWriter, collection, read_demos
 
 S = 16
 
@@ -225,13 +225,13 @@ def test_mismatched_seed_or_options_refused(tmp_path):
 
 def test_cli(tmp_path, monkeypatch, capsys):
     rec = Recorder()
-    real = collect_cli.collect
+    real = collection.collect  # gap-collect imports it when it runs (its --help imports no PyTorch)
 
     def with_fakes(*args, **kwargs):
         kwargs.pop("progress")
         return real(*args, **kwargs, **rec.kwargs())
 
-    monkeypatch.setattr(collect_cli, "collect", with_fakes)
+    monkeypatch.setattr(collection, "collect", with_fakes)
     out = tmp_path / "data" / "can.hdf5"
     rc = collect_cli.main(["--task", "can", "--num-demos", "2", "--out", str(out),
                            "--image-size", str(S), "--masks", "--seed", "3", "--max-tries", "9"])
@@ -241,7 +241,7 @@ def test_cli(tmp_path, monkeypatch, capsys):
         assert len(w) == 2
 
     rec2 = Recorder(interrupt_at=0)
-    monkeypatch.setattr(collect_cli, "collect", lambda *a, **k: real(*a, **{**k, **rec2.kwargs()}))
+    monkeypatch.setattr(collection, "collect", lambda *a, **k: real(*a, **{**k, **rec2.kwargs()}))
     rc = collect_cli.main(["--task", "can", "--num-demos", "3", "--out", str(out),
                            "--image-size", str(S), "--masks", "--seed", "3"])
     assert rc == 130 and "Rerun" in capsys.readouterr().err

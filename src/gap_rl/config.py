@@ -15,9 +15,9 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
-from gap_rl.data.collection import FRAME_SOURCES
+from gap_rl.data._common import FRAME_SOURCES
 from gap_rl.devices import AUTOCAST_CHOICES, DeviceError, check_device_name
-from gap_rl.objectives.gap import DEFAULT_DELTA_MIN, DEFAULT_SPREAD_SCALE, DEFAULT_WEIGHTS, GAP_TERMS, PAPER_TERMS
+from gap_rl.objectives.gap_defaults import DEFAULT_DELTA_MIN, DEFAULT_SPREAD_SCALE, DEFAULT_WEIGHTS, GAP_TERMS, PAPER_TERMS
 
 
 class ConfigError(ValueError):

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from gap_rl.cli._common import reports_user_errors
-from gap_rl.data.collection import FRAME_SOURCES, collect
+from gap_rl.data._common import FRAME_SOURCES
 from gap_rl.numerics import pin_cpu_isa
 
 __all__ = ["main"]
@@ -49,6 +49,8 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     pin_cpu_isa()  # a bad GAP_RL_CPU_ISA is the user's error; the pin itself came with gap_rl.cli
+    from gap_rl.data.collection import collect
+
     try:
         report = collect(
             args.task, args.num_demos, args.out, seed=args.seed, image_size=args.image_size,

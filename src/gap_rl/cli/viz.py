@@ -18,8 +18,6 @@ import json
 import sys
 from pathlib import Path
 
-import torch
-
 from gap_rl.cli._common import add_device_arg, reports_user_errors
 
 RANDOM_BANNER = "!" * 78
@@ -236,6 +234,8 @@ def cmd_env(args) -> int:
 
 
 def cmd_metrics(args) -> int:
+    import torch
+
     from gap_rl.data import list_demos
     from gap_rl.keypoint_metrics import keypoint_report
     from gap_rl.viz.render import clip_entities, predict_clip

@@ -1,5 +1,6 @@
-"""Shared pieces of the demo readers and writer: error types, demo-count selection and
-the finite-number check."""
+"""Shared pieces of the demo readers and writer: what a file's episodes are, error types,
+demo-count selection and the finite-number check. Light (NumPy only): the run config
+imports it."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from typing import Sequence
 import numpy as np
 
 __all__ = [
+    "FRAME_SOURCES",
     "DemoDataError",
     "DemoFileBusyError",
     "DemoKeyError",
@@ -16,6 +18,10 @@ __all__ = [
     "select_names",
     "sort_numbered",
 ]
+
+# What a file's episodes are: "demos", the scripted expert's successful episodes; "resets",
+# one reset frame per seed and no expert (:mod:`gap_rl.envs.experts.scenes`), for GAP only.
+FRAME_SOURCES = ("demos", "resets")
 
 
 class DemoDataError(ValueError):

@@ -31,13 +31,10 @@ from typing import Any, Callable, Mapping
 
 from tqdm.auto import tqdm
 
+from gap_rl.data._common import FRAME_SOURCES
 from gap_rl.data.hdf5_writer import DemoWriter
 
 __all__ = ["FRAME_SOURCES", "CollectReport", "collect", "env_args_for"]
-
-# What a file's episodes are: "demos", the scripted expert's successful episodes; "resets",
-# one reset frame per seed and no expert (:mod:`gap_rl.envs.experts.scenes`), for GAP only.
-FRAME_SOURCES = ("demos", "resets")
 
 
 @dataclass

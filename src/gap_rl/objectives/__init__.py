@@ -1,6 +1,12 @@
-"""Training objectives as TorchRL loss modules."""
+"""Training objectives as TorchRL loss modules (loaded on first use, :mod:`gap_rl._lazy`)."""
 
-from gap_rl.objectives.diffusion import DiffusionPolicyLoss
-from gap_rl.objectives.gap import GAP_TERMS, PAPER_TERMS, GAPLoss
+from gap_rl._lazy import lazy_exports
 
-__all__ = ["GAP_TERMS", "PAPER_TERMS", "DiffusionPolicyLoss", "GAPLoss"]
+_OWNERS = {
+    "DiffusionPolicyLoss": "diffusion",
+    "GAPLoss": "gap",
+    "GAP_TERMS": "gap_defaults",
+    "PAPER_TERMS": "gap_defaults",
+}
+__all__ = sorted(_OWNERS)
+__getattr__, __dir__ = lazy_exports(__name__, _OWNERS)
