@@ -1,5 +1,5 @@
-"""EMA snapshots are evaluated beside training, one at a time, and a run that stops early
-keeps the evaluations of the snapshots it got past."""
+"""EMA snapshots are evaluated one at a time, beside training on an accelerator and in turn with
+it on the CPU, and a run that stops early keeps the evaluations of the snapshots it got past."""
 
 import json
 import threading
@@ -57,6 +57,23 @@ def test_a_failed_evaluation_is_named_by_its_step():
             snapshots.results([2, 4])
 
 
+def test_without_background_an_evaluation_runs_to_its_end_in_the_callers_thread():
+    callers = []
+
+    def evaluate(step):
+        callers.append((step, threading.get_ident()))
+        if step == 4:
+            raise ValueError("simulator crashed")
+        return {"step": step}
+
+    with SnapshotEvaluations(evaluate, background=False) as snapshots:
+        snapshots.submit(2)
+        assert callers == [(2, threading.get_ident())]  # done before submit returned
+        with pytest.raises(RuntimeError, match="step-4 snapshot failed: simulator crashed"):
+            snapshots.submit(4)  # at once, not at the next snapshot
+        assert snapshots.results([2]) == [{"step": 2}]
+
+
 @pytest.mark.slow
 @pytest.mark.usefixtures("quiet_random_init")
 def test_a_run_stopped_after_a_snapshot_keeps_its_evaluation(tmp_path, monkeypatch):
@@ -73,6 +90,14 @@ def test_a_run_stopped_after_a_snapshot_keeps_its_evaluation(tmp_path, monkeypat
         raise RuntimeError("cut off at step 3")
 
     monkeypatch.setattr(train_module, "fit", fit_cut_off)
+    backgrounds = []
+
+    class Recorded(SnapshotEvaluations):
+        def __init__(self, evaluate, *, background=True):
+            backgrounds.append(background)
+            super().__init__(evaluate, background=background)
+
+    monkeypatch.setattr(experiment, "SnapshotEvaluations", Recorded)
     target = experiment.shared_artifacts(experiment.with_defaults(CONFIG))[0]
     demo_file = experiment.artifact_path(target, tmp_path / "shared")
     demo_file.parent.mkdir(parents=True)
@@ -81,6 +106,7 @@ def test_a_run_stopped_after_a_snapshot_keeps_its_evaluation(tmp_path, monkeypat
     with pytest.raises(RuntimeError, match="cut off at step 3"):
         experiment.run_experiment(CONFIG, tmp_path / "run", tmp_path / "shared")
 
+    assert backgrounds == [False]  # training on the CPU: the evaluation takes its turn
     record = json.loads((tmp_path / "run" / "eval_step_0000002.json").read_text())
     assert record["episodes"] == 1 and 0 <= record["successes"] <= 1
     assert not (tmp_path / "run" / "eval.json").exists()

@@ -279,27 +279,42 @@ def evaluate_more_episodes(cfg: dict, run_dir: Path, episodes: int) -> Path:
 
 
 class SnapshotEvaluations:
-    """The evaluations of a run's EMA snapshots, run one at a time in a background thread
-    (each in its own process, see :func:`evaluate_once`) while training goes on.
+    """The evaluations of a run's EMA snapshots (each in its own process, see
+    :func:`evaluate_once`), one at a time: with ``background`` in a thread while training
+    goes on, else in the caller's thread while training waits.
 
-    A run cut off late in a long schedule keeps the evaluations of the snapshots it got past,
-    and the wait for them after training shrinks to the last one's. Leaving the ``with``
-    block, by return or by error, waits for the evaluation in flight, so it lands whole.
-    ``evaluate(step)`` evaluates the snapshot of ``step`` and returns its result.
+    A run cut off late in a long schedule keeps the evaluations of the snapshots it got past.
+    Leaving the ``with`` block, by return or by error, waits for the evaluation in flight, so
+    it lands whole. ``evaluate(step)`` evaluates the snapshot of ``step`` and returns its result.
+
+    Background evaluation is for training on an accelerator. Training on the CPU already uses
+    every core it was given, and an evaluation beside it starves it: on 2 cores a 2-thread
+    policy training (Square, Lite0 features) ran at 3.7 steps/s alone and 0.54 with a
+    snapshot's evaluation beside it, and the evaluation ran slower too. Taking turns keeps
+    every thread count, so the numbers are the same as with a background evaluation.
     """
 
-    def __init__(self, evaluate: Callable[[int], dict]):
+    def __init__(self, evaluate: Callable[[int], dict], *, background: bool = True):
         self._evaluate = evaluate
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="snapshot-eval")
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="snapshot-eval") if background else None
         self._started: dict[int, Future] = {}
 
     def submit(self, step: int) -> None:
-        """Start the evaluation of ``step``'s snapshot after those before it; raises when one
-        of those has failed, so a broken evaluation stops the run at the next snapshot."""
+        """Start the evaluation of ``step``'s snapshot after those before it (without
+        ``background``: run it to its end); raises when one of them has failed, so a broken
+        evaluation stops the run at the latest at the next snapshot."""
         for earlier, started in self._started.items():
             if started.done():
                 self._result(earlier)
-        self._started[step] = self._pool.submit(self._evaluate, step)
+        if self._pool is not None:
+            self._started[step] = self._pool.submit(self._evaluate, step)
+            return
+        self._started[step] = finished = Future()
+        try:
+            finished.set_result(self._evaluate(step))
+        except Exception as err:  # noqa: BLE001 - kept, and raised named by its step just below
+            finished.set_exception(err)
+        self._result(step)
 
     def _result(self, step: int) -> dict:
         try:
@@ -320,7 +335,8 @@ class SnapshotEvaluations:
         return self
 
     def __exit__(self, *exc) -> None:
-        self._pool.shutdown(wait=True)
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
 
 
 def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
@@ -397,7 +413,7 @@ def run_experiment(cfg: dict, run_dir: Path, shared_dir: Path) -> dict:
 
     t1 = time.perf_counter()
     train_cfg = read_section(TrainConfig, cfg["train"], "train")
-    with SnapshotEvaluations(evaluate_snapshot) as snapshots:
+    with SnapshotEvaluations(evaluate_snapshot, background=device.type != "cpu") as snapshots:
         def on_snapshot(step: int, snapshot) -> None:
             save_snapshot(step, snapshot)  # now: the EMA weights move on when training does
             snapshots.submit(step)
