@@ -157,6 +157,21 @@ def test_training_logs_when_it_logged_each_step_beside_the_loss(tmp_path):
     assert before <= wall_times[0][1] <= after
 
 
+def test_time_spent_in_snapshots_is_not_counted_as_training(tmp_path):
+    """On the CPU a snapshot's evaluation runs while training waits: the training speed leaves it out."""
+    import time
+
+    episodes, _ = _features(synthetic_episodes(2, 20, size=32), tmp_path)
+    cfg = TrainConfig(steps=4, batch_size=8, warmup_steps=0, snapshot_at=[2])
+    fit = train_policy(episodes, _tiny_policy(), tmp_path / "run", cfg,
+                       on_snapshot=lambda step, policy: time.sleep(1.0))["fit"]
+    assert fit["snapshot_seconds"] >= 1.0
+    assert fit["steps_per_second"] == pytest.approx(4 / fit["seconds"])
+    fast = train_policy(episodes, _tiny_policy(), tmp_path / "again", TrainConfig(steps=4, batch_size=8,
+                                                                                  warmup_steps=0))["fit"]
+    assert fit["seconds"] < fast["seconds"] + 0.9  # the second's pause is in neither
+
+
 def test_evaluation_counts_success_once_over_seeded_episodes():
     backbone = backbone_from_config(TINY)
     policy = _tiny_policy()

@@ -88,7 +88,8 @@ def fit(
     ``prepare`` maps a sampled batch before the loss (e.g. dtype casts). ``stop_after``
     ends the call early after that many steps of this call (used to test resuming).
     ``snapshot(step, module)`` runs at each step of ``cfg.snapshot_at`` before that
-    step's checkpoint, so a resumed run never misses one.
+    step's checkpoint, so a resumed run never misses one; its time is the summary's
+    ``snapshot_seconds``, not part of ``seconds`` and ``steps_per_second``.
     The EMA (when enabled) averages ``loss_module``'s parameters; find it in the
     returned ``"ema"`` entry. ``device`` (default ``"auto"``): ``loss_module`` is moved
     there (in place) and trains there.
@@ -139,6 +140,7 @@ def fit(
     loss_module.train()
     last = {}
     t0 = time.perf_counter()
+    in_snapshots = 0.0  # the snapshot callbacks' time (an evaluation the training waits for), not training's
     end = cfg.steps if stop_after is None else min(cfg.steps, start + stop_after)
     bar = tqdm(range(start, end), desc=desc, initial=start, total=cfg.steps, unit="step", dynamic_ncols=True)
     for step in bar:
@@ -171,13 +173,16 @@ def fit(
                     logger.log_scalar(f"{desc}/{k}", v, step=done)
                 logger.log_scalar(f"{desc}/wall_time", time.time(), step=done)
         if snapshot is not None and done in cfg.snapshot_at:
+            t_snapshot = time.perf_counter()
             snapshot(done, ema.averaged if ema is not None else loss_module)
+            in_snapshots += time.perf_counter() - t_snapshot
         if done % cfg.checkpoint_every == 0 or done == cfg.steps or done in cfg.snapshot_at:
             checkpoint(done)
     bar.close()
     steps_run = end - start
-    elapsed = time.perf_counter() - t0
+    elapsed = time.perf_counter() - t0 - in_snapshots
     return {
         "steps": end, "finished": end >= cfg.steps, "last": last, "ema": ema,
-        "seconds": elapsed, "steps_per_second": steps_run / elapsed if elapsed > 0 and steps_run else None,
+        "seconds": elapsed, "snapshot_seconds": in_snapshots,
+        "steps_per_second": steps_run / elapsed if elapsed > 0 and steps_run else None,
     }
