@@ -163,13 +163,13 @@ def test_time_spent_in_snapshots_is_not_counted_as_training(tmp_path):
 
     episodes, _ = _features(synthetic_episodes(2, 20, size=32), tmp_path)
     cfg = TrainConfig(steps=4, batch_size=8, warmup_steps=0, snapshot_at=[2])
+    started = time.perf_counter()
     fit = train_policy(episodes, _tiny_policy(), tmp_path / "run", cfg,
                        on_snapshot=lambda step, policy: time.sleep(1.0))["fit"]
+    whole_call = time.perf_counter() - started
     assert fit["snapshot_seconds"] >= 1.0
+    assert fit["seconds"] <= whole_call - 1.0  # the pause is not training time
     assert fit["steps_per_second"] == pytest.approx(4 / fit["seconds"])
-    fast = train_policy(episodes, _tiny_policy(), tmp_path / "again", TrainConfig(steps=4, batch_size=8,
-                                                                                  warmup_steps=0))["fit"]
-    assert fit["seconds"] < fast["seconds"] + 0.9  # the second's pause is in neither
 
 
 def test_evaluation_counts_success_once_over_seeded_episodes():
