@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import subprocess
 import sys
 import time
@@ -232,7 +233,8 @@ def evaluate_once(cfg: dict, policy_dir: Path, eval_file: Path, *, device, episo
     The evaluation runs in a fresh process (``python -m gap_rl.evaluate``), so that no
     state of the training process can reach it. (The 0% evaluations that led to this
     were garbage frames from a garbage-collected robosuite render context, in fresh
-    processes too; fixed in gap_rl.envs.robosuite_env, see docs/results/default.)
+    processes too; fixed in gap_rl.envs.robosuite_env, see docs/results/default.) It ends
+    with this process (``--parent-pid``), so a killed grid leaves no evaluation running.
     """
     if eval_file.is_file():
         return json.loads(eval_file.read_text())
@@ -242,7 +244,7 @@ def evaluate_once(cfg: dict, policy_dir: Path, eval_file: Path, *, device, episo
            "--episodes", str(episodes), "--seed", str(seed),
            "--image-size", str(cfg["data"]["image_size"]), "--inference-steps", str(ev["num_inference_steps"]),
            "--execute", str(cfg["policy"]["execute"]), "--num-envs", str(ev["num_envs"]),
-           "--device", str(device), "--out", str(eval_file)]
+           "--device", str(device), "--out", str(eval_file), "--parent-pid", str(os.getpid())]
     if ev["parallel_envs"]:
         cmd.append("--parallel-envs")
     if not ev["render_only_read_frames"]:

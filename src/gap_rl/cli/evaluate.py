@@ -55,7 +55,14 @@ def main(argv=None) -> int:
     p.add_argument("--out", help="write the result JSON here")
     p.add_argument("--videos", help="folder for episode videos (MP4)")
     p.add_argument("--num-videos", type=int, default=2)
+    p.add_argument("--parent-pid", type=int, default=None,
+                   help="end when this process, the one that started the evaluation, ends (Linux; the grid "
+                        "passes it so that a killed grid leaves no evaluation running)")
     args = p.parse_args(argv)
+    if args.parent_pid is not None:
+        from gap_rl.parent_death import end_with_parent
+
+        end_with_parent(args.parent_pid)
     pin_cpu_isa()  # a bad GAP_RL_CPU_ISA is the user's error; the pin itself came with gap_rl.cli
 
     from gap_rl.atomic import atomic_write_json

@@ -11,12 +11,11 @@ from __future__ import annotations
 import itertools
 import multiprocessing as mp
 import os
-import signal
-import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor
 from concurrent.futures import wait as futures_wait
 
 from gap_rl.numerics import cpu_isa_env
+from gap_rl.parent_death import end_with_parent
 
 __all__ = ["InlineLauncher", "ProcessLauncher", "RayLauncher", "make_launcher", "run_all", "RayUnavailable"]
 
@@ -74,30 +73,11 @@ def threads_per_worker(workers: int) -> int:
     return n
 
 
-def _die_with_parent() -> bool:
-    """Ask Linux to send this process SIGTERM when its parent dies (``prctl``
-    ``PR_SET_PDEATHSIG``); False where that is not available.
-
-    A grid killed with SIGTERM or SIGKILL runs no clean-up, and the pool's workers would
-    go on training their runs, writing checkpoints into folders that a rerun of the grid
-    trains into too."""
-    if not sys.platform.startswith("linux"):
-        return False
-    import ctypes  # noqa: PLC0415
-
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        return libc.prctl(1, signal.SIGTERM, 0, 0, 0) == 0  # 1: PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        return False
-
-
 def _init_worker(n: int, parent: int) -> None:
-    """Worker initializer: ends the worker with the grid (:func:`_die_with_parent`) and caps
+    """Worker initializer: ends the worker with the grid (:func:`end_with_parent`) and caps
     its PyTorch, and through the environment the evaluation subprocesses it starts, at
     ``n`` threads."""
-    if _die_with_parent() and os.getppid() != parent:  # the grid died before the call
-        os.kill(os.getpid(), signal.SIGTERM)
+    end_with_parent(parent)
     os.environ["OMP_NUM_THREADS"] = os.environ["MKL_NUM_THREADS"] = str(n)
     import torch  # noqa: PLC0415 - the tasks import it anyway; the launcher module need not
 
