@@ -10,7 +10,7 @@ import textwrap
 import pytest
 
 from _run_records import run_config
-from test_launchers import _alive, _wait_for
+from _processes import assert_child_ends_with_its_killed_parent
 
 import gap_rl.experiment as experiment
 
@@ -35,18 +35,7 @@ def test_a_child_started_from_a_waiting_thread_ends_when_its_parent_is_killed(tm
         threading.Thread(target=start).start()
         time.sleep(600)
     """)])
-    child = None
-    try:
-        assert _wait_for(pid_file.is_file, 60), "the child never started"
-        child = int(pid_file.read_text())
-        assert _alive(child)
-        parent.send_signal(signal.SIGKILL)  # no clean-up code of the parent runs
-        parent.wait(30)
-        assert _wait_for(lambda: not _alive(child), 30), "the child outlived its parent"
-    finally:
-        parent.kill()
-        if child is not None and _alive(child):
-            os.kill(child, signal.SIGKILL)
+    assert_child_ends_with_its_killed_parent(parent, pid_file)
 
 
 @linux_only
