@@ -25,7 +25,8 @@ from gap_rl.atomic import atomic_write_json
 from gap_rl.grid import launchers
 from gap_rl.grid.api import ExperimentAPI, real_api, real_api_available
 from gap_rl.grid.launchers import InlineLauncher, ProcessLauncher, make_launcher
-from gap_rl.grid.runner import execute_plan, format_plan, make_plan, run_progress, run_status, training_speed
+from gap_rl.grid.runner import (artifacts_to_build, execute_plan, format_plan, make_plan, run_progress, run_status,
+                                 training_speed)
 from gap_rl.grid.spec import GridError, expand_grid, filter_runs, keys_no_run_sets, load_grid, parse_filters, run_id
 
 REPO = Path(__file__).resolve().parents[1]
@@ -344,6 +345,34 @@ def test_dry_run_lists_runs_and_artifacts_in_build_order(tmp_path):
     assert "(used by 2 run(s))" in text and "(used by 4 run(s))" in text
     assert text.count("[pending]") == 4
     assert not (tmp_path / "r").exists()
+
+
+def test_dry_run_says_which_artefacts_only_finished_runs_need(tmp_path):
+    """A grid rerun builds only what its unfinished runs need: the listing says which of the
+    plan's artefacts it passes over, as execute_plan does."""
+    grid = expand_grid(smoke_like(), "fake_smoke")
+    plan = make_plan(grid, FAKE_API)
+    (adapter,) = [a for a in plan.artifacts if a.kind == "gap_adapter"]
+    (proxy_demos,) = adapter.depends
+    finished = [r for r in plan.runs if proxy_demos in plan.needs[r.id]]
+    assert 0 < len(finished) < len(plan.runs)
+    results = tmp_path / grid.name
+    for run in finished:
+        (results / run.id).mkdir(parents=True)
+        (results / run.id / "result.json").write_text(json.dumps({"config_hash": run.hash, "status": "ok"}))
+    unfinished = [r for r in plan.runs if r not in finished]
+
+    built = {a.key for a in artifacts_to_build(plan, unfinished)}
+    text = format_plan(plan, results)
+
+    assert adapter.key not in built and proxy_demos not in built
+    assert built == {k for r in unfinished for k in plan.needs[r.id]}
+    for art in plan.artifacts:
+        (line,) = [row for row in text.splitlines() if f"] {art.key}  " in row]
+        assert line.endswith("every run that needs it is done") == (art.key not in built), line
+    summary = execute_plan(plan, FAKE_API, InlineLauncher(), results, tmp_path / "_shared", progress=False)
+    assert summary["skipped"] == len(finished)
+    assert not (tmp_path / "_shared" / proxy_demos).exists() and not (tmp_path / "_shared" / adapter.key).exists()
 
 
 def test_dry_run_says_how_far_each_started_run_has_got(tmp_path):

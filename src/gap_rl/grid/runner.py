@@ -44,6 +44,7 @@ __all__ = [
     "execute_plan",
     "execute_run",
     "execute_artifact",
+    "artifacts_to_build",
     "format_plan",
     "RESULT_SCHEMA",
 ]
@@ -259,9 +260,12 @@ def format_plan(plan: Plan, results_dir: Path) -> str:
         + ", ".join(f"{k} {v}" for k, v in sorted(Counter(a.kind for a in plan.artifacts).items()))
         + "):",
     ]
+    unfinished = [r for r in plan.runs if status[r.id] != "done"]
+    to_build = {a.key for a in artifacts_to_build(plan, unfinished)}
     for i, art in enumerate(plan.artifacts, 1):
         dep = f"  <- {', '.join(art.depends)}" if art.depends else ""
-        lines.append(f"  {i:3d}. [{art.kind}] {art.key}  (used by {plan.users[art.key]} run(s)){dep}")
+        skip = "" if art.key in to_build else "  -- not built: every run that needs it is done"
+        lines.append(f"  {i:3d}. [{art.kind}] {art.key}  (used by {plan.users[art.key]} run(s)){dep}{skip}")
     lines += ["", "runs:"]
     lines += [run_line(run, results_dir, status[run.id]) for run in plan.runs]
     return "\n".join(lines)
@@ -364,14 +368,18 @@ def execute_run(api: ExperimentAPI, run: Run, grid_name: str, results_dir: str, 
 # ---------------------------------------------------------------- scheduling
 
 
-def _closure(keys, plan_arts) -> set[str]:
-    out, stack = set(), list(keys)
+def artifacts_to_build(plan: Plan, runs) -> list:
+    """The artefacts ``runs`` need and the artefacts those depend on, in the plan's build
+    order: what :func:`execute_plan` builds for its unfinished runs (one already on disk is
+    only found there)."""
+    arts = {a.key: a for a in plan.artifacts}
+    needed, stack = set(), [k for r in runs for k in plan.needs[r.id]]
     while stack:
         k = stack.pop()
-        if k not in out:
-            out.add(k)
-            stack.extend(plan_arts[k].depends)
-    return out
+        if k not in needed:
+            needed.add(k)
+            stack.extend(arts[k].depends)
+    return [a for a in plan.artifacts if a.key in needed]
 
 
 def execute_plan(
@@ -399,8 +407,7 @@ def execute_plan(
     arts = {a.key: a for a in plan.artifacts}
     todo = [r for r in plan.runs if run_status(r, results_dir) != "done"]
     skipped = len(plan.runs) - len(todo)
-    needed = _closure([k for r in todo for k in plan.needs[r.id]], arts)
-    art_order = [a for a in plan.artifacts if a.key in needed]
+    art_order = artifacts_to_build(plan, todo)
 
     # node -> unmet dependencies
     waiting: dict[tuple, set] = {}
