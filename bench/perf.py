@@ -6,7 +6,8 @@
 
 Stages: backbone frames/s encoded; GAP pretraining steps/s and policy training
 steps/s, each with the feature cache (adapter on stored features) and without it
-(backbone run on every batch); in evaluation, the policy's ms per env step (backbone
+(backbone run on every batch); end-to-end (E-E) policy training, the backbone
+trained with the policy (``e2e``, default: the default grid's Lite0 at 168 px); in evaluation, the policy's ms per env step (backbone
 in the env on every frame, or in the actor when it replans; and with only the frames the
 actor reads rendered, as ``gap_rl.evaluate`` runs by default) against a bare env step.
 Training stages use synthetic frames (no simulator); evaluation uses a real task.
@@ -33,7 +34,7 @@ from gap_rl.data.synthetic import synthetic_episodes  # noqa: E402
 from gap_rl.loops.datasets import features_as_float  # noqa: E402
 from gap_rl.methods import build_policy  # noqa: E402
 from gap_rl.models.adapters import KeypointAdapter  # noqa: E402
-from gap_rl.models.backbones.factory import backbone_from_config  # noqa: E402
+from gap_rl.models.backbones.factory import backbone_from_config, trainable_settings  # noqa: E402
 from gap_rl.objectives import GAP_TERMS, PAPER_TERMS, GAPLoss  # noqa: E402
 from gap_rl.objectives.diffusion import DiffusionPolicyLoss  # noqa: E402
 
@@ -163,6 +164,31 @@ def bench_policy(args) -> dict:
         print(f"policy training (U-Net {'/'.join(map(str, args.down_dims))}, adapter {args.policy_hidden}, "
               f"batch {args.policy_batch}, {label:>8}): {rate:6.2f} steps/s")
     return out
+
+
+def bench_e2e(args) -> dict:
+    """Policy training with the backbone trained end to end (method ``e2e``): every step
+    runs the backbone forward and backward on ``batch x history x 2 cameras`` frames."""
+    spec = trainable_settings({"weights": None, **json.loads(args.e2e_backbone)})
+    backbones = {cam: backbone_from_config(spec) for cam in CAMS}
+    episodes = _episodes(args)
+    policy = build_policy("e2e", cameras=CAMS, channels=backbones[CAMS[0]].out_channels, proprio_dim=9,
+                          action_dim=7, adapter_cfg={"num_keypoints": 16, "hidden_channels": args.policy_hidden},
+                          policy_cfg={"down_dims": tuple(args.down_dims)}, e2e_backbones=backbones)
+    policy.action_normalizer.fit(torch.cat([e["action"] for e in episodes]))
+    policy.proprio_normalizer.fit(torch.cat([e["observation"] for e in episodes]))
+    loss = DiffusionPolicyLoss(policy).train()
+    optim = torch.optim.AdamW([p for p in loss.parameters() if p.requires_grad], lr=3e-4)
+    rb = make_sequence_buffer(episodes, keys=[(c, "pixels") for c in CAMS] + ["observation"],
+                              batch_size=args.policy_batch, seed=0)
+    rate = timed(_optimisation_step(rb, loss, optim, lambda batch: batch), n=args.e2e_steps, warmup=1)
+    trainable = sum(p.numel() for p in backbones[CAMS[0]].parameters() if p.requires_grad) * len(CAMS)
+    label = f"{spec['name']}@{spec.get('input_size')}"
+    print(f"E-E policy training ({label}, norm {spec.get('norm', 'as built')}, {trainable / 1e6:.1f}M backbone "
+          f"parameters trained, {args.image_size} px frames, batch {args.policy_batch}, U-Net "
+          f"{'/'.join(map(str, args.down_dims))}): {1 / rate:6.1f} s/step -> 2,000 steps in {2000 / rate / 3600:5.1f} h")
+    return {"backbone": spec, "steps_per_second": rate, "seconds_per_step": 1 / rate,
+            "backbone_parameters_trained": trainable}
 
 
 def matmul_peak(n: int = 2048, repeats: int = 10, dtype=torch.float32) -> float:
@@ -324,7 +350,7 @@ def bench_eval(args) -> dict:
 
 
 STAGES = {"backbones": bench_backbones, "gap": bench_gap, "policy": bench_policy, "policy_flops": bench_policy_flops,
-          "eval": bench_eval}
+          "e2e": bench_e2e, "eval": bench_eval}
 
 
 def main(argv=None) -> int:
@@ -341,6 +367,9 @@ def main(argv=None) -> int:
                    help="the policy U-Net's widths (default grid; the paper's: 256 512 1024)")
     p.add_argument("--feature-shape", type=int, nargs=3, default=[112, 11, 11], metavar=("C", "H", "W"),
                    help="policy_flops: cached feature map (default: Lite0 stride 16 at 168 px, the default grid)")
+    p.add_argument("--e2e-backbone", default='{"name": "efficientnet_lite0", "input_size": 168, "out_stride": 16}',
+                   help="e2e: the trained backbone's settings as JSON (default: the default grid's)")
+    p.add_argument("--e2e-steps", type=int, default=2, help="e2e: timed steps (after one warm-up step)")
     p.add_argument("--episodes", type=int, default=4)
     p.add_argument("--length", type=int, default=60)
     p.add_argument("--task", default="lift")

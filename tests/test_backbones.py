@@ -172,3 +172,43 @@ def test_bad_names_and_sizes():
         build_backbone("dinov2", input_size=100)
     with pytest.raises(TypeError, match="float images"):
         build_backbone("resnet18", input_size=32)(torch.zeros(1, 3, 32, 32, dtype=torch.uint8))
+
+
+def test_group_norm_replaces_every_batchnorm_and_keeps_the_activations_fused_with_them(quiet_random_init):
+    """timm's Lite0 fuses ReLU6 into its BatchNorms (``BatchNormAct2d``): the swap must keep them."""
+    batch = build_backbone("efficientnet_lite0", input_size=32)
+    group = build_backbone("efficientnet_lite0", input_size=32, norm="group")
+
+    def count(net, kind):
+        return sum(isinstance(m, kind) for m in net.modules())
+
+    assert count(group, torch.nn.BatchNorm2d) == 0
+    assert count(group, torch.nn.GroupNorm) == count(batch, torch.nn.BatchNorm2d) == 33
+    assert count(group, torch.nn.ReLU6) == count(batch, torch.nn.ReLU6) > 0
+    # 24- and 40-channel layers get 8 groups, the others 16
+    assert {m.num_groups for m in group.modules() if isinstance(m, torch.nn.GroupNorm)} == {8, 16}
+    stem = group.trunk[:2]  # conv_stem, then its norm and ReLU6
+    out = stem(torch.randn(2, 3, 32, 32) * 10)
+    assert out.min() >= 0 and out.max() <= 6 and out.max() > 0
+    with pytest.raises(ValueError, match="norm must be one of .*'batch'.*got 'layer'"):
+        build_backbone("efficientnet_lite0", input_size=32, norm="layer")
+
+
+@pytest.mark.parametrize("name,kwargs,norm", [
+    ("resnet18", {"input_size": 32, "stages": 1}, "group"),
+    ("efficientnet_lite0", {"input_size": 32, "out_stride": 8}, "group"),
+    ("dinov2", {"input_size": 28}, None),  # a ViT: LayerNorm only, nothing to swap
+])
+def test_every_backbone_family_trains_end_to_end(name, kwargs, norm, quiet_random_init):
+    from gap_rl.models.backbones.factory import backbone_from_config, backbone_from_meta, backbone_meta, \
+        trainable_settings
+
+    cfg = trainable_settings({"name": name, "weights": None, **kwargs})
+    assert cfg["frozen"] is False and cfg.get("norm") == norm
+    net = backbone_from_config(cfg).train()
+    assert net.training and not any(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())
+    net(torch.rand(2, 3, 32, 32)).square().mean().backward()
+    assert all(p.grad is not None for p in net.parameters() if p.requires_grad)
+    # evaluation rebuilds it from what the policy records
+    rebuilt = backbone_from_meta(backbone_meta(cfg, net))
+    rebuilt.load_state_dict(net.state_dict())

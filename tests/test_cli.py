@@ -71,13 +71,16 @@ def test_pretrain_train_evaluate_commands(tmp_path):
 
 
 @pytest.mark.slow
-def test_train_end_to_end_method_saves_a_loadable_policy(tmp_path):
+@pytest.mark.parametrize("backbone", [BACKBONE, ["--backbone", "efficientnet_lite0", "--backbone-kwargs",
+                                                 '{"input_size": 32, "out_stride": 8}']], ids=["resnet18", "lite0"])
+def test_train_end_to_end_method_saves_a_loadable_policy(tmp_path, backbone, quiet_random_init):
     data = write_demos(tmp_path / "synthetic.hdf5", n=2)
     assert train_cli.main(["--data", str(data), "--out", str(tmp_path / "e2e"), "--num-demos", "2", "--method", "e2e",
                            "--steps", "2", "--batch-size", "4", "--num-keypoints", "4", "--hidden", "8",
-                           "--down-dims", "16", "32", *BACKBONE]) == 0
+                           "--down-dims", "16", "32", *backbone]) == 0
     policy, meta = load_policy(tmp_path / "e2e" / "policy")
     assert meta["method"] == "e2e" and meta["backbone"]["kwargs"]["frozen"] is False
+    assert meta["backbone"]["kwargs"]["norm"] == "group"
     trained_backbone = policy.encoder.poolers["wrist"].backbone
     assert trained_backbone.training is False and any(p.requires_grad for p in trained_backbone.parameters())
 

@@ -115,11 +115,11 @@ def policy_inputs(method: str, backbone_cfg: dict, demos_path, cache_root, *, nu
     """
     from gap_rl.data import read_demos
     from gap_rl.methods import get_method
-    from gap_rl.models.backbones.factory import backbone_from_config
+    from gap_rl.models.backbones.factory import backbone_from_config, trainable_settings
 
     require_actions(demos_path)
     if get_method(method).trains_backbone:
-        bb_cfg = {**backbone_cfg, "frozen": False, "norm": "group"}
+        bb_cfg = trainable_settings(backbone_cfg)
         backbones = {cam: backbone_from_config(bb_cfg) for cam in cameras}
         episodes = read_demos(demos_path, num_demos=num_demos, cameras=list(cameras))
         return episodes, backbones[cameras[0]].out_channels, None, backbones, bb_cfg

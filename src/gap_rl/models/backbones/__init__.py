@@ -30,19 +30,22 @@ ALIASES = {"vc1": "vc1_vitb", "dinov2": "dinov2_vits14", "r3m": "r3m_50"}
 BACKBONES = sorted(set(VIT_VARIANTS) | set(RESNET_VARIANTS) | set(EFFICIENTNET_VARIANTS) | set(ALIASES))
 
 
+def backbone_class(name: str) -> type[Backbone]:
+    """The class that builds backbone ``name`` (an alias or a variant of the table above)."""
+    variant = ALIASES.get(name, name)
+    for variants, cls in ((VIT_VARIANTS, ViTBackbone), (RESNET_VARIANTS, ResNetBackbone),
+                          (EFFICIENTNET_VARIANTS, EfficientNetLiteBackbone)):
+        if variant in variants:
+            return cls
+    raise ValueError(f"unknown backbone {name!r}; expected one of {BACKBONES}")
+
+
 def build_backbone(name: str, weights=None, **kwargs) -> Backbone:
     """Build a backbone by name (see the table above); kwargs go to its class.
 
     ``weights``: ``None`` (random init), ``"pretrained"`` or a checkpoint path.
     """
-    variant = ALIASES.get(name, name)
-    if variant in VIT_VARIANTS:
-        return ViTBackbone(variant, weights=weights, **kwargs)
-    if variant in RESNET_VARIANTS:
-        return ResNetBackbone(variant, weights=weights, **kwargs)
-    if variant in EFFICIENTNET_VARIANTS:
-        return EfficientNetLiteBackbone(variant, weights=weights, **kwargs)
-    raise ValueError(f"unknown backbone {name!r}; expected one of {BACKBONES}")
+    return backbone_class(name)(ALIASES.get(name, name), weights=weights, **kwargs)
 
 
 __all__ = [
@@ -52,6 +55,7 @@ __all__ = [
     "ResNetBackbone",
     "ViTBackbone",
     "WeightsUnavailableError",
+    "backbone_class",
     "build_backbone",
     "weights_dir",
 ]

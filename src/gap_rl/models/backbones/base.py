@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -27,6 +29,43 @@ def images_from_pixels(pixels: torch.Tensor, *, where: object = "images") -> tor
     return pixels
 
 
+NORMS = ("batch", "group")
+
+
+def check_norm(norm: str) -> str:
+    if norm not in NORMS:
+        raise ValueError(f"norm must be one of {NORMS}, got {norm!r}")
+    return norm
+
+
+def apply_norm(net: nn.Module, norm: str, *, groups: int = 16) -> None:
+    """``norm="group"`` replaces every BatchNorm of ``net`` with a GroupNorm (in place).
+
+    Diffusion Policy's end-to-end encoders use GroupNorm, which trains on small batches
+    and keeps the EMA copy meaningful; ``"batch"`` leaves ``net`` as it is. The GroupNorm
+    starts from the BatchNorm's affine weights and has ``groups`` groups, or the largest
+    power of two below it that divides the channels (Lite0 has 24- and 40-channel layers).
+    A norm that also applies an activation (timm's ``BatchNormAct2d``) becomes the
+    GroupNorm followed by that norm's dropout and activation, so no activation is lost.
+    """
+    if check_norm(norm) == "group":
+        _batchnorm_to_groupnorm(net, groups)
+
+
+def _batchnorm_to_groupnorm(module: nn.Module, groups: int) -> None:
+    for name, child in module.named_children():
+        if isinstance(child, nn.BatchNorm2d):
+            gn = nn.GroupNorm(math.gcd(groups, child.num_features), child.num_features, affine=True)
+            with torch.no_grad():
+                gn.weight.copy_(child.weight)
+                gn.bias.copy_(child.bias)
+            after = [m for m in (getattr(child, "drop", None), getattr(child, "act", None))
+                     if m is not None and not isinstance(m, nn.Identity)]
+            setattr(module, name, nn.Sequential(gn, *after) if after else gn)
+        else:
+            _batchnorm_to_groupnorm(child, groups)
+
+
 class Backbone(nn.Module):
     """A vision backbone that maps images to a spatial feature map.
 
@@ -40,6 +79,7 @@ class Backbone(nn.Module):
     """
 
     out_channels: int
+    has_batchnorm = False  # True: takes ``norm`` (see :func:`apply_norm`), as end-to-end training asks
 
     def __init__(
         self,

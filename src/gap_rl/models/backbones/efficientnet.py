@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from gap_rl.models.backbones.base import Backbone
+from gap_rl.models.backbones.base import Backbone, apply_norm, check_norm
 from gap_rl.models.backbones.weights import (
     StateDict, WeightsUnavailableError, read_checkpoint, resolve_weights, sha256,
 )
@@ -118,15 +118,21 @@ class EfficientNetLiteBackbone(Backbone):
     """EfficientNet-Lite read out at stride 8, 16 or 32 (40 / 112 / 320 channels for Lite0).
 
     ``keep_head=True`` also keeps the classifier (``classify``), to check that the weights
-    and the preprocessing are the ones ImageNet was learnt with.
+    and the preprocessing are the ones ImageNet was learnt with. ``norm="group"`` swaps its
+    BatchNorms for GroupNorms (:func:`~gap_rl.models.backbones.base.apply_norm`), as
+    end-to-end training does.
     """
 
+    has_batchnorm = True
+
     def __init__(self, variant: str = "efficientnet_lite0", weights=None, input_size: int = 224,
-                 out_stride: int = 16, frozen: bool = True, keep_head: bool = False):
+                 out_stride: int = 16, frozen: bool = True, keep_head: bool = False, norm: str = "batch"):
         if out_stride not in _STAGES_FOR_STRIDE:
             raise ValueError(f"out_stride must be one of {sorted(_STAGES_FOR_STRIDE)}, got {out_stride}")
+        check_norm(norm)
         super().__init__(input_size=input_size, frozen=frozen)
         net, self.provenance = load_efficientnet_lite(variant, weights)
+        apply_norm(net, norm)
         self.variant = variant
         self.out_stride = out_stride
         stages = _STAGES_FOR_STRIDE[out_stride]

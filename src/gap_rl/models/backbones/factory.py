@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 
 from gap_rl.devices import check_autocast, on_host
-from gap_rl.models.backbones import Backbone, build_backbone
+from gap_rl.models.backbones import Backbone, backbone_class, build_backbone
 
 
 def backbone_settings(name: str, weights, init_seed: int = 0, kwargs: dict | None = None,
@@ -19,6 +19,13 @@ def backbone_settings(name: str, weights, init_seed: int = 0, kwargs: dict | Non
     set, so full-precision backbones keep the cache keys they always had."""
     return {"name": name, "weights": weights, "init_seed": init_seed, **(kwargs or {}),
             **({"autocast": autocast} if autocast else {})}
+
+
+def trainable_settings(cfg: dict) -> dict:
+    """``cfg`` as end-to-end training builds it: not frozen, and with GroupNorm in place of
+    BatchNorm where the network has BatchNorm (Diffusion Policy's encoders; a ViT has none)."""
+    norm = {"norm": "group"} if backbone_class(cfg["name"]).has_batchnorm else {}
+    return {**cfg, "frozen": False, **norm}
 
 
 def backbone_from_config(cfg: dict, device: torch.device | str | None = None) -> Backbone:

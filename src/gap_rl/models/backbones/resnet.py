@@ -6,7 +6,7 @@ import torch
 from torch import nn
 from torchvision.models import resnet
 
-from gap_rl.models.backbones.base import Backbone
+from gap_rl.models.backbones.base import Backbone, apply_norm, check_norm
 from gap_rl.models.backbones.weights import OfficialCheckpoint, load_into, resolve_weights
 
 _STAGE_CHANNELS = {
@@ -51,25 +51,14 @@ RESNET_VARIANTS = {
 }
 
 
-def _batchnorm_to_groupnorm(module: nn.Module, groups: int = 16) -> None:
-    """Diffusion Policy's end-to-end encoders use GroupNorm, which trains on small batches."""
-    for name, child in module.named_children():
-        if isinstance(child, nn.BatchNorm2d):
-            gn = nn.GroupNorm(groups, child.num_features, affine=True)
-            with torch.no_grad():
-                gn.weight.copy_(child.weight)
-                gn.bias.copy_(child.bias)
-            setattr(module, name, gn)
-        else:
-            _batchnorm_to_groupnorm(child, groups)
-
-
 class ResNetBackbone(Backbone):
     """torchvision ResNet cut after ``stages`` residual stages (4 = the last conv stage).
 
     At 224 px and 4 stages the map is ``[2048, 7, 7]`` for ResNet-50. ``stages=3``
     halves the stride, a cheaper map for small images on CPU.
     """
+
+    has_batchnorm = True
 
     def __init__(
         self,
@@ -84,8 +73,7 @@ class ResNetBackbone(Backbone):
             raise ValueError(f"unknown ResNet variant {variant!r}; expected one of {sorted(RESNET_VARIANTS)}")
         if stages not in (1, 2, 3, 4):
             raise ValueError(f"stages must be 1..4, got {stages}")
-        if norm not in ("batch", "group"):
-            raise ValueError(f"norm must be 'batch' or 'group', got {norm!r}")
+        check_norm(norm)
         arch, official = RESNET_VARIANTS[variant]
         super().__init__(input_size=input_size, frozen=frozen)
         self.variant = variant
@@ -94,8 +82,7 @@ class ResNetBackbone(Backbone):
         state, self.provenance = resolve_weights(variant, weights, official)
         if state is not None:
             load_into(net, state, backbone=variant, source=self.provenance["source"])
-        if norm == "group":
-            _batchnorm_to_groupnorm(net)
+        apply_norm(net, norm)
         kept = [net.layer1, net.layer2, net.layer3, net.layer4][:stages]
         self.trunk = nn.Sequential(net.conv1, net.bn1, net.relu, net.maxpool, *kept)
         self.out_channels = _STAGE_CHANNELS[arch][stages - 1]
