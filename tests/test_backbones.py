@@ -212,3 +212,16 @@ def test_every_backbone_family_trains_end_to_end(name, kwargs, norm, quiet_rando
     # evaluation rebuilds it from what the policy records
     rebuilt = backbone_from_meta(backbone_meta(cfg, net))
     rebuilt.load_state_dict(net.state_dict())
+
+
+def test_a_setting_the_backbone_does_not_take_is_refused_before_any_run(quiet_random_init):
+    from gap_rl.experiment import validate_run
+    from gap_rl.models.backbones.factory import backbone_settings
+
+    with pytest.raises(ValueError, match=r"run config 'backbone_kwargs': backbone 'efficientnet_lite0' has no "
+                                         r"setting 'out_strid'; its settings: \['input_size', 'out_stride'"):
+        validate_run({"task": "can", "method": "ss", "backbone": "efficientnet_lite0",
+                      "backbone_kwargs": {"out_strid": 16}})
+    with pytest.raises(ValueError, match="backbone 'dinov2' has no setting 'stages'"):  # a ResNet's setting
+        backbone_settings("dinov2", None, kwargs={"stages": 3})
+    assert backbone_settings("resnet18", None, kwargs={"stages": 3})["stages"] == 3

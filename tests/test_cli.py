@@ -197,6 +197,23 @@ def test_a_users_error_is_one_line_naming_what_is_wrong_and_exit_status_2(cmd, a
     assert not (tmp_path / "c.hdf5").exists()
 
 
+@pytest.mark.parametrize("cmd", ["pretrain", "train"])
+@pytest.mark.parametrize("backbone, expected", [
+    (["--backbone", "clip"], "unknown backbone 'clip'; expected one of ["),
+    (["--backbone", "efficientnet_lite0", "--backbone-kwargs", '{"stages": 3}'],
+     "backbone_kwargs: backbone 'efficientnet_lite0' has no setting 'stages'; its settings: ['input_size'"),
+])
+def test_a_backbone_the_command_cannot_build_is_the_users_error(cmd, backbone, expected, tmp_path, capsys):
+    import importlib
+
+    data = write_demos(tmp_path / "synthetic.hdf5", n=2)
+    extra = ["--num-demos", "2", "--method", "ss"] if cmd == "train" else []
+    module = importlib.import_module(f"gap_rl.cli.{cmd}")
+    assert module.main(["--data", str(data), "--out", str(tmp_path / "out"), *extra, *backbone]) == 2
+    err = capsys.readouterr().err
+    assert f"gap-{cmd}: error: {expected}" in err and "Traceback" not in err
+
+
 def test_an_error_that_is_not_the_users_keeps_its_traceback():
     from gap_rl.cli._common import reports_user_errors
 

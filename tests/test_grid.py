@@ -621,6 +621,18 @@ def test_default_afa_adds_afa_to_the_15_demo_runs():
     assert {r.config["seed"] for r in afa.runs if r.config["method"] == "afa"} == set(range(5))
 
 
+def test_default_e2e_adds_end_to_end_lite0_to_the_15_demo_runs():
+    fifteen = {r.id: r.config for r in load_grid("default_15demos").runs if r.config["num_demos"] == 15}
+    e2e = load_grid("default_e2e")
+    assert e2e.name == "default"  # the same results folder: GAP and SS are reused
+    assert {r.id for r in e2e.runs if r.config["method"] != "e2e"} == set(fifteen)
+    new = [r.config for r in e2e.runs if r.config["method"] == "e2e"]
+    assert sorted(c["seed"] for c in new) == list(range(5))
+    gap = next(c for c in fifteen.values() if c["method"] == "gap" and c["seed"] == 0)
+    # only the method differs from the GAP arm: same backbone (pretrained Lite0), demos, budget, episodes
+    assert {**new[0], "method": "gap"} == {**gap, "seed": new[0]["seed"]}
+
+
 def test_default_afa30_is_default_afa_at_30_demos_beside_the_8_seed_runs():
     afa15, afa30 = load_grid("default_afa"), load_grid("default_afa30")
     assert afa30.name == "default"

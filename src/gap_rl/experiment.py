@@ -66,7 +66,7 @@ def _backbone_cfg(cfg: dict) -> dict:
 def validate_run(cfg: dict) -> None:
     """Raise ``ValueError`` naming the offending key before anything runs."""
     from gap_rl.envs import get_task
-    from gap_rl.models.backbones import BACKBONES
+    from gap_rl.models.backbones import BACKBONES, check_backbone_kwargs
 
     cfg = with_defaults(cfg)  # unknown keys, types and ranges (gap_rl.config)
     get_task(cfg["task"], asked_by="run config 'task'")
@@ -74,6 +74,7 @@ def validate_run(cfg: dict) -> None:
         raise ValueError(f"run config 'method': unknown method {cfg['method']!r}; known: {list(METHODS)}")
     if cfg["backbone"] not in BACKBONES:
         raise ValueError(f"run config 'backbone': unknown backbone {cfg['backbone']!r}; known: {BACKBONES}")
+    check_backbone_kwargs(cfg["backbone"], cfg["backbone_kwargs"], where="run config 'backbone_kwargs'")
     weights = cfg["weights"]
     if weights not in (None, "pretrained") and not Path(weights).is_file():
         raise ValueError(f"run config 'weights': checkpoint file {weights} does not exist")

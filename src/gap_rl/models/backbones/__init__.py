@@ -20,6 +20,10 @@ is the frozen VFM on machines that cannot fetch VC-1, DINOv2 or R3M.
 
 from __future__ import annotations
 
+import inspect
+from collections.abc import Mapping
+
+from gap_rl.config import ConfigError
 from gap_rl.models.backbones.base import Backbone
 from gap_rl.models.backbones.efficientnet import EFFICIENTNET_VARIANTS, EfficientNetLiteBackbone
 from gap_rl.models.backbones.resnet import RESNET_VARIANTS, ResNetBackbone
@@ -37,7 +41,18 @@ def backbone_class(name: str) -> type[Backbone]:
                           (EFFICIENTNET_VARIANTS, EfficientNetLiteBackbone)):
         if variant in variants:
             return cls
-    raise ValueError(f"unknown backbone {name!r}; expected one of {BACKBONES}")
+    raise ConfigError(f"unknown backbone {name!r}; expected one of {BACKBONES}")
+
+
+def check_backbone_kwargs(name: str, kwargs: Mapping, where: str = "backbone_kwargs") -> None:
+    """Refuse a setting that backbone ``name``'s class does not take, naming it and the ones it
+    does, before a grid collects demos for a backbone it could never build."""
+    params = inspect.signature(backbone_class(name).__init__).parameters
+    known = [p for p in params if p not in ("self", "variant", "weights")]
+    unknown = sorted(k for k in kwargs if k not in known)
+    if unknown:
+        raise ConfigError(f"{where}: backbone {name!r} has no setting {', '.join(map(repr, unknown))}; "
+                         f"its settings: {known}")
 
 
 def build_backbone(name: str, weights=None, **kwargs) -> Backbone:
@@ -57,5 +72,6 @@ __all__ = [
     "WeightsUnavailableError",
     "backbone_class",
     "build_backbone",
+    "check_backbone_kwargs",
     "weights_dir",
 ]

@@ -10,13 +10,14 @@ from __future__ import annotations
 import torch
 
 from gap_rl.devices import check_autocast, on_host
-from gap_rl.models.backbones import Backbone, backbone_class, build_backbone
+from gap_rl.models.backbones import Backbone, backbone_class, build_backbone, check_backbone_kwargs
 
 
 def backbone_settings(name: str, weights, init_seed: int = 0, kwargs: dict | None = None,
                       autocast: str | None = None) -> dict:
     """The settings dict :func:`backbone_from_config` reads. ``autocast`` joins it only when
     set, so full-precision backbones keep the cache keys they always had."""
+    check_backbone_kwargs(name, kwargs or {})
     return {"name": name, "weights": weights, "init_seed": init_seed, **(kwargs or {}),
             **({"autocast": autocast} if autocast else {})}
 
