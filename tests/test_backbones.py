@@ -225,3 +225,39 @@ def test_a_setting_the_backbone_does_not_take_is_refused_before_any_run(quiet_ra
     with pytest.raises(ValueError, match="backbone 'dinov2' has no setting 'stages'"):  # a ResNet's setting
         backbone_settings("dinov2", None, kwargs={"stages": 3})
     assert backbone_settings("resnet18", None, kwargs={"stages": 3})["stages"] == 3
+
+
+def test_fetch_weights_finds_or_refuses_the_checkpoint_without_building_the_network(tmp_path, monkeypatch):
+    from gap_rl.models.backbones import ResNetBackbone, ViTBackbone, fetch_weights
+
+    def offline(url, dest):
+        raise OSError("network unreachable")
+
+    def no_build(*args, **kwargs):
+        pytest.fail("fetch_weights must not build the network")
+
+    monkeypatch.setenv("GAP_RL_WEIGHTS_DIR", str(tmp_path / "w"))
+    monkeypatch.setattr(weights_mod, "_download", offline)
+    monkeypatch.setattr(ViTBackbone, "__init__", no_build)
+    monkeypatch.setattr(ResNetBackbone, "__init__", no_build)
+    with pytest.raises(WeightsUnavailableError, match=r"pretrained weights for 'vc1_vitb' are not available offline: "
+                                                      r".*vc1_vitb.pth does not exist"):
+        fetch_weights("vc1", "pretrained")
+    (tmp_path / "w").mkdir()
+    (tmp_path / "w" / "resnet18-f37072fd.pth").write_bytes(b"not read here")
+    assert fetch_weights("resnet18", "pretrained") == tmp_path / "w" / "resnet18-f37072fd.pth"
+    assert fetch_weights("r3m", None) is None
+    with pytest.raises(WeightsUnavailableError, match="nowhere.pth for backbone 'dinov2_vits14' does not exist"):
+        fetch_weights("dinov2", tmp_path / "nowhere.pth")
+    assert fetch_weights("efficientnet_lite0", "pretrained").is_file()  # the wheel's file
+
+
+def test_a_grid_fetches_each_pretrained_backbone_once(monkeypatch):
+    import gap_rl.models.backbones as backbones
+    from gap_rl.experiment import fetch_weights
+
+    asked = []
+    monkeypatch.setattr(backbones, "fetch_weights", lambda name, weights: asked.append((name, weights)))
+    fetch_weights([{"task": "can", "method": m, "backbone": b, "weights": w}
+                   for m in ("gap", "ss") for b, w in (("vc1", "pretrained"), ("resnet18", None))])
+    assert sorted(asked, key=str) == [("resnet18", None), ("vc1", "pretrained")]

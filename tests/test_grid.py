@@ -25,7 +25,8 @@ from gap_rl.atomic import atomic_write_json
 from gap_rl.grid import launchers
 from gap_rl.grid.api import ExperimentAPI, real_api, real_api_available
 from gap_rl.grid.launchers import InlineLauncher, ProcessLauncher, make_launcher
-from gap_rl.grid.runner import (artifacts_to_build, execute_plan, format_plan, make_plan, run_progress, run_status,
+from gap_rl.grid.runner import (artifacts_to_build, execute_plan, format_plan, make_plan, prepare_runs, run_progress,
+                              run_status,
                                  training_speed)
 from gap_rl.grid.spec import GridError, expand_grid, filter_runs, keys_no_run_sets, load_grid, parse_filters, run_id
 
@@ -126,6 +127,17 @@ def fake_run(cfg, run_dir, shared_dir):
 
 FAKE_API = ExperimentAPI(validate=fake_validate, artifacts=fake_artifacts, build=fake_build, run=fake_run,
                          name="fake")
+
+
+def fake_offline_weights(cfgs):
+    """``prepare`` on a machine that cannot fetch pretrained weights."""
+    pretrained = sorted({c["backbone"] for c in cfgs if c.get("weights") == "pretrained"})
+    if pretrained:
+        raise FileNotFoundError(f"pretrained weights for {pretrained} are not available offline")
+
+
+OFFLINE_API = ExperimentAPI(validate=fake_validate, artifacts=fake_artifacts, build=fake_build, run=fake_run,
+                            name="fake offline", prepare=fake_offline_weights)
 
 
 def smoke_like(**over) -> dict:
@@ -619,6 +631,37 @@ def test_default_afa_adds_afa_to_the_15_demo_runs():
     assert afa.name == "default"  # the same results folder: GAP and SS are reused
     assert {r.id for r in afa.runs if r.config["method"] != "afa"} == fifteen
     assert {r.config["seed"] for r in afa.runs if r.config["method"] == "afa"} == set(range(5))
+
+
+def test_weights_that_cannot_be_fetched_stop_the_grid_before_anything_is_built(tmp_path):
+    data = smoke_like(base={**smoke_like()["base"], "weights": "pretrained"})
+    out = cli("--grid", str(write_grid(tmp_path, data)), "--api", "test_grid:OFFLINE_API",
+              "--results-root", str(tmp_path / "r"), "--no-report", "--no-progress")
+    assert out.returncode == 2
+    assert ("error: grid 'fake_smoke': pretrained weights for ['resnet18'] are not available offline; "
+            "nothing was built or run") in out.stderr
+    assert not (tmp_path / "r" / "_shared").exists()
+    assert not list((tmp_path / "r").glob("fake_smoke/*/result.json"))
+    # random-init runs need nothing from outside: the same API runs them
+    ok = cli("--grid", str(write_grid(tmp_path, smoke_like())), "--api", "test_grid:OFFLINE_API",
+             "--results-root", str(tmp_path / "r"), "--no-report", "--no-progress")
+    assert ok.returncode == 0, ok.stderr
+
+
+def test_prepare_is_asked_only_for_the_unfinished_runs(tmp_path):
+    asked = []
+    api = ExperimentAPI(validate=fake_validate, artifacts=fake_artifacts, build=fake_build, run=fake_run,
+                        prepare=asked.append)
+    data = smoke_like()
+    grid, _ = run_grid(data, tmp_path)
+    plan = make_plan(grid, api)
+    prepare_runs(plan, api, tmp_path / grid.name)
+    assert asked == []  # every run is done
+    (done,) = [r for r in grid.runs if r.config["seed"] == 0 and r.config["method"] == "gap"
+               and r.config["num_demos"] == 2]
+    (tmp_path / grid.name / done.id / "result.json").unlink()
+    prepare_runs(plan, api, tmp_path / grid.name)
+    assert asked == [[done.config]]
 
 
 def test_default_e2e_adds_end_to_end_lite0_to_the_15_demo_runs():

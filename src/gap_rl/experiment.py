@@ -100,6 +100,16 @@ def validate_run(cfg: dict) -> None:
         raise ValueError(f"run config 'adapter.pooler': must be one of {sorted(PRETRAINABLE_POOLERS)}")
 
 
+def fetch_weights(cfgs: Iterable[dict]) -> None:
+    """Put every pretrained checkpoint these runs' backbones read on disk, downloading what is
+    missing; one that cannot be had raises ``WeightsUnavailableError`` naming the file and
+    where to put it. The grid calls this before it builds anything (``ExperimentAPI.prepare``)."""
+    from gap_rl.models.backbones import fetch_weights as fetch
+
+    for name, weights in sorted({(c["backbone"], c["weights"]) for c in map(with_defaults, cfgs)}, key=str):
+        fetch(name, weights)
+
+
 # Part of every demo artefact's key. 2: robosuite frames are rendered with the render
 # context fix of gap_rl.envs.robosuite_env (_free_render_context); files collected before it
 # can hold garbage frames from a garbage-collected context, so they are never reused.

@@ -21,7 +21,9 @@ class ApiUnavailable(RuntimeError):
 @dataclass(frozen=True)
 class ExperimentAPI:
     """``validate(cfg)``, ``artifacts(cfg) -> [Artifact]``, ``build(artifact, shared_dir)``,
-    ``run(cfg, run_dir, shared_dir) -> metrics``.
+    ``run(cfg, run_dir, shared_dir) -> metrics``, and optionally ``prepare(cfgs)``: fetch what
+    the unfinished runs need from outside the grid (pretrained weights) before anything is
+    built, raising ``FileNotFoundError`` or ``ValueError`` when it cannot.
 
     Artifacts are duck-typed: anything with ``.kind``, ``.key``, ``.config``, ``.depends``.
     All four must be picklable (module-level functions) for ``--workers > 1`` and Ray.
@@ -32,6 +34,7 @@ class ExperimentAPI:
     build: Callable[[Any, Path], Path]
     run: Callable[[dict, Path, Path], dict]
     name: str = "custom"
+    prepare: Callable[[list[dict]], None] | None = None
 
 
 def _lazy(attr: str):
@@ -57,6 +60,7 @@ lazy_validate_run = _lazy("validate_run")
 lazy_shared_artifacts = _lazy("shared_artifacts")
 lazy_build_artifact = _lazy("build_artifact")
 lazy_run_experiment = _lazy("run_experiment")
+lazy_fetch_weights = _lazy("fetch_weights")
 lazy_evaluate_more_episodes = _lazy("evaluate_more_episodes")  # bench/more_episodes.py, not a grid stage
 
 
@@ -67,6 +71,7 @@ def real_api() -> ExperimentAPI:
         build=lazy_build_artifact,
         run=lazy_run_experiment,
         name="gap_rl.experiment",
+        prepare=lazy_fetch_weights,
     )
 
 

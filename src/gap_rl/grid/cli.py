@@ -166,7 +166,7 @@ def run_main(argv: list[str] | None = None) -> int:
     results_dir = args.results_root / grid.name
     shared_dir = args.shared_dir or args.results_root / "_shared"
 
-    from gap_rl.grid.runner import execute_plan, format_plan, make_plan, run_line, run_status
+    from gap_rl.grid.runner import execute_plan, format_plan, make_plan, prepare_runs, run_line, run_status
 
     if args.api is None:
         ok, why = real_api_available()
@@ -197,6 +197,12 @@ def run_main(argv: list[str] | None = None) -> int:
         except DeviceError as e:
             print(f"error: --device: {e}", file=sys.stderr)
             return 2
+
+    try:
+        prepare_runs(plan, api, results_dir)
+    except GridError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
 
     from gap_rl.grid.launchers import RayUnavailable, make_launcher
 

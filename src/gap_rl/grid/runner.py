@@ -382,6 +382,19 @@ def artifacts_to_build(plan: Plan, runs) -> list:
     return [a for a in plan.artifacts if a.key in needed]
 
 
+def prepare_runs(plan: Plan, api: ExperimentAPI, results_dir: Path) -> None:
+    """``api.prepare`` for the unfinished runs: what they need from outside the grid (pretrained
+    weights) is fetched before anything is built, so a checkpoint that cannot be had stops the
+    grid at once rather than after its demos. Raises :class:`GridError` saying so."""
+    todo = [r.config for r in plan.runs if run_status(r, Path(results_dir)) != "done"]
+    if api.prepare is None or not todo:
+        return
+    try:
+        api.prepare(todo)
+    except (FileNotFoundError, ValueError) as e:
+        raise GridError(f"grid {plan.grid.name!r}: {e}; nothing was built or run") from e
+
+
 def execute_plan(
     plan: Plan,
     api: ExperimentAPI,

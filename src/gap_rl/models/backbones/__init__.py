@@ -55,6 +55,12 @@ def check_backbone_kwargs(name: str, kwargs: Mapping, where: str = "backbone_kwa
                          f"its settings: {known}")
 
 
+def fetch_weights(name: str, weights):
+    """The checkpoint file of backbone ``name``'s ``weights`` (``None``: random init, no file),
+    downloaded when it must be; :class:`WeightsUnavailableError` says what to fetch where."""
+    return None if weights is None else backbone_class(name).weights_file(ALIASES.get(name, name), weights)
+
+
 def build_backbone(name: str, weights=None, **kwargs) -> Backbone:
     """Build a backbone by name (see the table above); kwargs go to its class.
 
@@ -73,5 +79,6 @@ __all__ = [
     "backbone_class",
     "build_backbone",
     "check_backbone_kwargs",
+    "fetch_weights",
     "weights_dir",
 ]

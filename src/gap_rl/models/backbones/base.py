@@ -1,12 +1,14 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from gap_rl.devices import autocast_context
+from gap_rl.models.backbones.weights import checkpoint_file
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -96,6 +98,18 @@ class Backbone(nn.Module):
         self.register_buffer("std", torch.tensor(std).view(3, 1, 1), persistent=False)
         self.provenance: dict = {}
         self.autocast: str | None = None
+
+    @classmethod
+    def official_checkpoint(cls, variant: str):
+        """``variant``'s :class:`~gap_rl.models.backbones.weights.OfficialCheckpoint`."""
+        raise NotImplementedError
+
+    @classmethod
+    def weights_file(cls, variant: str, weights) -> Path:
+        """The checkpoint file that ``weights`` (``"pretrained"`` or a path) names for ``variant``,
+        downloaded first where it must be, without building the network: what a grid fetches
+        before it starts, so missing weights stop it at once rather than after its demos."""
+        return checkpoint_file(variant, weights, cls.official_checkpoint(variant))
 
     def freeze(self) -> None:
         self.frozen = True

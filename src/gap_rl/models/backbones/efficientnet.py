@@ -24,7 +24,7 @@ from torch import nn
 
 from gap_rl.models.backbones.base import Backbone, apply_norm, check_norm
 from gap_rl.models.backbones.weights import (
-    StateDict, WeightsUnavailableError, read_checkpoint, resolve_weights, sha256,
+    StateDict, WeightsUnavailableError, checkpoint_file, read_checkpoint, resolve_weights, sha256,
 )
 
 
@@ -88,6 +88,14 @@ def _timm_lite(variant: str) -> nn.Module:
     return timm.create_model(variant, pretrained=False)
 
 
+def lite_weights_file(variant: str, weights) -> Path:
+    """``"pretrained"``: the file the variant's wheel ships (an error naming the wheel when it
+    is not installed); otherwise the checkpoint path, which must exist."""
+    if str(weights) == "pretrained":
+        return EFFICIENTNET_VARIANTS[variant].path()
+    return checkpoint_file(variant, weights, None)
+
+
 def load_efficientnet_lite(variant: str, weights=None) -> tuple[nn.Module, dict]:
     """The whole timm network (classifier head included) and its provenance record.
 
@@ -101,7 +109,7 @@ def load_efficientnet_lite(variant: str, weights=None) -> tuple[nn.Module, dict]
     if weights is None:
         _, provenance = resolve_weights(variant, None, None)
         return net, provenance
-    path = package.path() if str(weights) == "pretrained" else Path(weights).expanduser()
+    path = lite_weights_file(variant, weights)
     raw = read_checkpoint(path)
     if not isinstance(raw, Mapping):
         raise ValueError(f"checkpoint {path} is not a state dict (got {type(raw).__name__})")
@@ -142,6 +150,10 @@ class EfficientNetLiteBackbone(Backbone):
                                   net.classifier) if keep_head else None
         if frozen:
             self.freeze()
+
+    @classmethod
+    def weights_file(cls, variant: str, weights) -> Path:
+        return lite_weights_file(variant, weights)
 
     def feature_map(self, images: torch.Tensor) -> torch.Tensor:
         return self.trunk(images)

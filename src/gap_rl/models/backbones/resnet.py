@@ -60,6 +60,10 @@ class ResNetBackbone(Backbone):
 
     has_batchnorm = True
 
+    @classmethod
+    def official_checkpoint(cls, variant: str) -> OfficialCheckpoint:
+        return RESNET_VARIANTS[variant][1]
+
     def __init__(
         self,
         variant: str,

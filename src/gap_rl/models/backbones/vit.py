@@ -60,6 +60,10 @@ class ViTBackbone(Backbone):
     (224 by default; smaller on CPU).
     """
 
+    @classmethod
+    def official_checkpoint(cls, variant: str) -> OfficialCheckpoint:
+        return VIT_VARIANTS[variant][1]
+
     def __init__(self, variant: str, weights=None, input_size: int = 224, frozen: bool = True):
         if variant not in VIT_VARIANTS:
             raise ValueError(f"unknown ViT variant {variant!r}; expected one of {sorted(VIT_VARIANTS)}")

@@ -85,6 +85,32 @@ def sha256(path: Path, chunk: int = 1 << 20) -> str:
     return digest.hexdigest()
 
 
+def checkpoint_file(backbone: str, weights: str | os.PathLike, official: OfficialCheckpoint | None) -> Path:
+    """The checkpoint file a ``weights`` argument (``"pretrained"`` or a path) names, on disk:
+    an official checkpoint missing from :func:`weights_dir` is downloaded first; a file that is
+    neither there nor downloadable raises :class:`WeightsUnavailableError` saying what to fetch."""
+    if str(weights) != "pretrained":
+        path = Path(weights).expanduser()
+        if not path.is_file():
+            raise WeightsUnavailableError(f"weights file {path} for backbone {backbone!r} does not exist")
+        return path
+    if official is None:
+        raise ValueError(f"backbone {backbone!r} has no official checkpoint; pass a file path")
+    path = weights_dir() / official.filename
+    if not path.is_file():
+        try:
+            log.info("downloading %s weights from %s to %s", backbone, official.url, path)
+            _download(official.url, path)
+        except Exception as err:
+            raise WeightsUnavailableError(
+                f"pretrained weights for {backbone!r} are not available offline: {path} does "
+                f"not exist and downloading {official.url} failed ({type(err).__name__}: {err}). "
+                f"Fetch that file on a machine with internet access and put it at {path} (or set "
+                f"GAP_RL_WEIGHTS_DIR), or pass its path as weights=..."
+            ) from err
+    return path
+
+
 def resolve_weights(
     backbone: str,
     weights: str | os.PathLike | None,
@@ -100,28 +126,8 @@ def resolve_weights(
         warnings.warn(message, stacklevel=3)
         return None, {"backbone": backbone, "pretrained": False, "source": "random-init"}
 
-    if str(weights) == "pretrained":
-        if official is None:
-            raise ValueError(f"backbone {backbone!r} has no official checkpoint; pass a file path")
-        path = weights_dir() / official.filename
-        if not path.is_file():
-            try:
-                log.info("downloading %s weights from %s to %s", backbone, official.url, path)
-                _download(official.url, path)
-            except Exception as err:
-                raise WeightsUnavailableError(
-                    f"pretrained weights for {backbone!r} are not available offline: {path} does "
-                    f"not exist and downloading {official.url} failed ({type(err).__name__}: {err}). "
-                    f"Fetch that file on a machine with internet access and put it at {path} (or set "
-                    f"GAP_RL_WEIGHTS_DIR), or pass its path as weights=..."
-                ) from err
-        url = official.url
-    else:
-        path = Path(weights).expanduser()
-        url = None
-        if not path.is_file():
-            raise WeightsUnavailableError(f"weights file {path} for backbone {backbone!r} does not exist")
-
+    path = checkpoint_file(backbone, weights, official)
+    url = official.url if str(weights) == "pretrained" else None
     raw = read_checkpoint(path)
     extract = official.extract if official is not None else _as_state_dict
     try:
