@@ -45,8 +45,8 @@ def apply_norm(net: nn.Module, norm: str, *, groups: int = 16) -> None:
 
     Diffusion Policy's end-to-end encoders use GroupNorm, which trains on small batches
     and keeps the EMA copy meaningful; ``"batch"`` leaves ``net`` as it is. The GroupNorm
-    starts from the BatchNorm's affine weights and has ``groups`` groups, or the largest
-    power of two below it that divides the channels (Lite0 has 24- and 40-channel layers).
+    starts from the BatchNorm's affine weights and has ``gcd(groups, channels)`` groups: 16
+    for every ResNet layer, 8 for Lite0's 24- and 40-channel layers.
     A norm that also applies an activation (timm's ``BatchNormAct2d``) becomes the
     GroupNorm followed by that norm's dropout and activation, so no activation is lost.
     """
