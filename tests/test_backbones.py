@@ -261,3 +261,19 @@ def test_a_grid_fetches_each_pretrained_backbone_once(monkeypatch):
     fetch_weights([{"task": "can", "method": m, "backbone": b, "weights": w}
                    for m in ("gap", "ss") for b, w in (("vc1", "pretrained"), ("resnet18", None))])
     assert sorted(asked, key=str) == [("resnet18", None), ("vc1", "pretrained")]
+
+
+@pytest.mark.parametrize("name,kwargs,expected", [
+    ("dinov2", {"input_size": 100}, "dinov2_vits14: input_size 100 is not a multiple of the patch size 14"),
+    ("efficientnet_lite0", {"out_stride": 7}, r"efficientnet_lite0: out_stride must be one of \[8, 16, 32\], got 7"),
+    ("resnet18", {"stages": 5}, "resnet18: stages must be 1..4, got 5"),
+    ("resnet50", {"norm": "layer"}, "norm must be one of .*got 'layer'"),
+    ("r3m", {"input_size": 0}, "r3m_50: input_size must be a positive integer, got 0"),
+])
+def test_a_setting_value_the_backbone_cannot_build_with_is_refused_when_planned(name, kwargs, expected):
+    from gap_rl.experiment import validate_run
+
+    with pytest.raises(ValueError, match=expected):  # the constructor's own check
+        build_backbone(name, **kwargs)
+    with pytest.raises(ValueError, match=f"run config 'backbone_kwargs': {expected}"):
+        validate_run({"task": "can", "method": "ss", "backbone": name, "backbone_kwargs": kwargs})

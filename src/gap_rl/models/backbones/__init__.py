@@ -46,13 +46,19 @@ def backbone_class(name: str) -> type[Backbone]:
 
 def check_backbone_kwargs(name: str, kwargs: Mapping, where: str = "backbone_kwargs") -> None:
     """Refuse a setting that backbone ``name``'s class does not take, naming it and the ones it
-    does, before a grid collects demos for a backbone it could never build."""
-    params = inspect.signature(backbone_class(name).__init__).parameters
+    does, or a value it cannot build with (``Backbone.check_settings``), before a grid collects
+    demos for a backbone it could never build."""
+    cls = backbone_class(name)
+    params = inspect.signature(cls.__init__).parameters
     known = [p for p in params if p not in ("self", "variant", "weights")]
     unknown = sorted(k for k in kwargs if k not in known)
     if unknown:
         raise ConfigError(f"{where}: backbone {name!r} has no setting {', '.join(map(repr, unknown))}; "
                          f"its settings: {known}")
+    try:
+        cls.check_settings(ALIASES.get(name, name), **kwargs)
+    except ValueError as err:
+        raise ConfigError(f"{where}: {err}") from err
 
 
 def fetch_weights(name: str, weights):

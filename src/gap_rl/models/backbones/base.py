@@ -100,6 +100,20 @@ class Backbone(nn.Module):
         self.autocast: str | None = None
 
     @classmethod
+    def check_settings(cls, variant: str, **settings) -> None:
+        """Raise ``ValueError`` for a setting value this class cannot build ``variant`` with.
+
+        Only the settings given are checked. Constructors call it first, and a grid calls it
+        for each run's ``backbone_kwargs`` when it is planned
+        (:func:`~gap_rl.models.backbones.check_backbone_kwargs`), before any demo is collected.
+        """
+        size = settings.get("input_size", 1)
+        if not isinstance(size, int) or isinstance(size, bool) or size < 1:
+            raise ValueError(f"{variant}: input_size must be a positive integer, got {size!r}")
+        if "norm" in settings:
+            check_norm(settings["norm"])
+
+    @classmethod
     def official_checkpoint(cls, variant: str):
         """``variant``'s :class:`~gap_rl.models.backbones.weights.OfficialCheckpoint`."""
         raise NotImplementedError

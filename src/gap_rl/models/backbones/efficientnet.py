@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from gap_rl.models.backbones.base import Backbone, apply_norm, check_norm
+from gap_rl.models.backbones.base import Backbone, apply_norm
 from gap_rl.models.backbones.weights import (
     StateDict, WeightsUnavailableError, checkpoint_file, read_checkpoint, resolve_weights, sha256,
 )
@@ -133,11 +133,16 @@ class EfficientNetLiteBackbone(Backbone):
 
     has_batchnorm = True
 
+    @classmethod
+    def check_settings(cls, variant: str, **settings) -> None:
+        super().check_settings(variant, **settings)  # the variant: load_efficientnet_lite checks it
+        if settings.get("out_stride", 16) not in _STAGES_FOR_STRIDE:
+            raise ValueError(f"{variant}: out_stride must be one of {sorted(_STAGES_FOR_STRIDE)}, "
+                             f"got {settings['out_stride']!r}")
+
     def __init__(self, variant: str = "efficientnet_lite0", weights=None, input_size: int = 224,
                  out_stride: int = 16, frozen: bool = True, keep_head: bool = False, norm: str = "batch"):
-        if out_stride not in _STAGES_FOR_STRIDE:
-            raise ValueError(f"out_stride must be one of {sorted(_STAGES_FOR_STRIDE)}, got {out_stride}")
-        check_norm(norm)
+        self.check_settings(variant, input_size=input_size, out_stride=out_stride, norm=norm)
         super().__init__(input_size=input_size, frozen=frozen)
         net, self.provenance = load_efficientnet_lite(variant, weights)
         apply_norm(net, norm)

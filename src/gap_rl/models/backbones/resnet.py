@@ -6,7 +6,7 @@ import torch
 from torch import nn
 from torchvision.models import resnet
 
-from gap_rl.models.backbones.base import Backbone, apply_norm, check_norm
+from gap_rl.models.backbones.base import Backbone, apply_norm
 from gap_rl.models.backbones.weights import OfficialCheckpoint, load_into, resolve_weights
 
 _STAGE_CHANNELS = {
@@ -64,6 +64,14 @@ class ResNetBackbone(Backbone):
     def official_checkpoint(cls, variant: str) -> OfficialCheckpoint:
         return RESNET_VARIANTS[variant][1]
 
+    @classmethod
+    def check_settings(cls, variant: str, **settings) -> None:
+        if variant not in RESNET_VARIANTS:
+            raise ValueError(f"unknown ResNet variant {variant!r}; expected one of {sorted(RESNET_VARIANTS)}")
+        super().check_settings(variant, **settings)
+        if settings.get("stages", 4) not in (1, 2, 3, 4):
+            raise ValueError(f"{variant}: stages must be 1..4, got {settings['stages']!r}")
+
     def __init__(
         self,
         variant: str,
@@ -73,11 +81,7 @@ class ResNetBackbone(Backbone):
         stages: int = 4,
         norm: str = "batch",
     ):
-        if variant not in RESNET_VARIANTS:
-            raise ValueError(f"unknown ResNet variant {variant!r}; expected one of {sorted(RESNET_VARIANTS)}")
-        if stages not in (1, 2, 3, 4):
-            raise ValueError(f"stages must be 1..4, got {stages}")
-        check_norm(norm)
+        self.check_settings(variant, input_size=input_size, stages=stages, norm=norm)
         arch, official = RESNET_VARIANTS[variant]
         super().__init__(input_size=input_size, frozen=frozen)
         self.variant = variant

@@ -64,14 +64,18 @@ class ViTBackbone(Backbone):
     def official_checkpoint(cls, variant: str) -> OfficialCheckpoint:
         return VIT_VARIANTS[variant][1]
 
-    def __init__(self, variant: str, weights=None, input_size: int = 224, frozen: bool = True):
+    @classmethod
+    def check_settings(cls, variant: str, **settings) -> None:
         if variant not in VIT_VARIANTS:
             raise ValueError(f"unknown ViT variant {variant!r}; expected one of {sorted(VIT_VARIANTS)}")
+        super().check_settings(variant, **settings)
+        patch = VIT_VARIANTS[variant][0]["patch_size"]
+        if settings.get("input_size", 224) % patch != 0:
+            raise ValueError(f"{variant}: input_size {settings['input_size']} is not a multiple of the patch size {patch}")
+
+    def __init__(self, variant: str, weights=None, input_size: int = 224, frozen: bool = True):
+        self.check_settings(variant, input_size=input_size)
         arch, official = VIT_VARIANTS[variant]
-        if input_size % arch["patch_size"] != 0:
-            raise ValueError(
-                f"{variant}: input_size {input_size} is not a multiple of the patch size {arch['patch_size']}"
-            )
         super().__init__(input_size=input_size, frozen=frozen)
         self.variant = variant
         self.patch_size = arch["patch_size"]
