@@ -91,6 +91,8 @@ def test_one_section_reads_as_the_whole_config_does_and_resolves_its_budget():
     assert train.snapshots(500) == [100, 400]  # in order, those before the end only
     with pytest.raises(ConfigError, match="'train.warmup_steps': must be >= 0"):
         RunConfig.from_dict({"train": {"warmup_steps": -1}})
+    with pytest.raises(ConfigError, match=r"'train.snapshot_at': \[100, 200\] not before the run's end \(train.steps 100\)"):
+        RunConfig.from_dict({"train": {"steps": 100, "snapshot_at": [50, 100, 200]}})
 
 
 

@@ -190,6 +190,10 @@ class RunConfig:
                               f"got {self.train.schedule_steps!r} (steps {self.train.steps!r})")
         if any(not isinstance(s, int) or s <= 0 for s in self.train.snapshot_at):
             raise ConfigError(f"run config 'train.snapshot_at': positive step counts, got {self.train.snapshot_at!r}")
+        late = [s for s in self.train.snapshot_at if self.train.steps is not None and s >= self.train.steps]
+        if late:  # (with 'epochs' the end is known only from the data: later snapshots are left out then)
+            raise ConfigError(f"run config 'train.snapshot_at': {late} not before the run's end (train.steps "
+                              f"{self.train.steps}); the final policy is evaluated anyway")
         if not self.policy.down_dims or any(not isinstance(d, int) or d <= 0 for d in self.policy.down_dims):
             raise ConfigError(f"run config 'policy.down_dims': positive channel counts, got {self.policy.down_dims!r}")
         if self.policy.execute > self.policy.horizon:
