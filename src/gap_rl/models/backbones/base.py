@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from pathlib import Path
 
 import torch
@@ -82,6 +83,8 @@ class Backbone(nn.Module):
 
     out_channels: int
     has_batchnorm = False  # True: takes ``norm`` (see :func:`apply_norm`), as end-to-end training asks
+    family = "backbone"  # the family's name in errors
+    variants: Mapping = {}  # variant -> (architecture, OfficialCheckpoint); the family's own table
 
     def __init__(
         self,
@@ -107,6 +110,8 @@ class Backbone(nn.Module):
         for each run's ``backbone_kwargs`` when it is planned
         (:func:`~gap_rl.models.backbones.check_backbone_kwargs`), before any demo is collected.
         """
+        if variant not in cls.variants:
+            raise ValueError(f"unknown {cls.family} variant {variant!r}; expected one of {sorted(cls.variants)}")
         size = settings.get("input_size", 1)
         if not isinstance(size, int) or isinstance(size, bool) or size < 1:
             raise ValueError(f"{variant}: input_size must be a positive integer, got {size!r}")
@@ -116,7 +121,7 @@ class Backbone(nn.Module):
     @classmethod
     def official_checkpoint(cls, variant: str):
         """``variant``'s :class:`~gap_rl.models.backbones.weights.OfficialCheckpoint`."""
-        raise NotImplementedError
+        return cls.variants[variant][1]
 
     @classmethod
     def weights_file(cls, variant: str, weights) -> Path:

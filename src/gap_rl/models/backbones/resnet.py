@@ -59,15 +59,10 @@ class ResNetBackbone(Backbone):
     """
 
     has_batchnorm = True
-
-    @classmethod
-    def official_checkpoint(cls, variant: str) -> OfficialCheckpoint:
-        return RESNET_VARIANTS[variant][1]
+    family, variants = "ResNet", RESNET_VARIANTS
 
     @classmethod
     def check_settings(cls, variant: str, **settings) -> None:
-        if variant not in RESNET_VARIANTS:
-            raise ValueError(f"unknown ResNet variant {variant!r}; expected one of {sorted(RESNET_VARIANTS)}")
         super().check_settings(variant, **settings)
         if settings.get("stages", 4) not in (1, 2, 3, 4):
             raise ValueError(f"{variant}: stages must be 1..4, got {settings['stages']!r}")

@@ -60,14 +60,10 @@ class ViTBackbone(Backbone):
     (224 by default; smaller on CPU).
     """
 
-    @classmethod
-    def official_checkpoint(cls, variant: str) -> OfficialCheckpoint:
-        return VIT_VARIANTS[variant][1]
+    family, variants = "ViT", VIT_VARIANTS
 
     @classmethod
     def check_settings(cls, variant: str, **settings) -> None:
-        if variant not in VIT_VARIANTS:
-            raise ValueError(f"unknown ViT variant {variant!r}; expected one of {sorted(VIT_VARIANTS)}")
         super().check_settings(variant, **settings)
         patch = VIT_VARIANTS[variant][0]["patch_size"]
         if settings.get("input_size", 224) % patch != 0:
