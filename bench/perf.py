@@ -140,19 +140,24 @@ def bench_gap(args) -> dict:
     return out
 
 
-def _policy(args, channels: int, action_dim: int):
+def _policy(args, channels: int, action_dim: int, method: str = "ss", e2e_backbones=None):
     """The timed policy: a spatial-softmax adapter (--policy-hidden) and U-Net (--down-dims)."""
-    return build_policy("ss", cameras=CAMS, channels=channels, proprio_dim=9, action_dim=action_dim,
+    return build_policy(method, cameras=CAMS, channels=channels, proprio_dim=9, action_dim=action_dim,
                         adapter_cfg={"num_keypoints": 16, "hidden_channels": args.policy_hidden},
-                        policy_cfg={"down_dims": tuple(args.down_dims)})
+                        policy_cfg={"down_dims": tuple(args.down_dims)}, e2e_backbones=e2e_backbones)
+
+
+def _fit_normalizers(policy, episodes):
+    """The policy's action and proprio normalisers fitted on ``episodes``, as training does."""
+    policy.action_normalizer.fit(torch.cat([e["action"] for e in episodes]))
+    policy.proprio_normalizer.fit(torch.cat([e["observation"] for e in episodes]))
+    return policy
 
 
 def bench_policy(args) -> dict:
     backbone, episodes, cached = _training_data(args)
     out = {}
-    policy = _policy(args, backbone.out_channels, action_dim=7)
-    policy.action_normalizer.fit(torch.cat([e["action"] for e in episodes]))
-    policy.proprio_normalizer.fit(torch.cat([e["observation"] for e in episodes]))
+    policy = _fit_normalizers(_policy(args, backbone.out_channels, action_dim=7), episodes)
     loss = DiffusionPolicyLoss(policy)
     optim = torch.optim.AdamW(loss.parameters(), lr=3e-4)
     for label, eps, key, prep in (("cache", cached, "features", features_as_float),
@@ -172,11 +177,8 @@ def bench_e2e(args) -> dict:
     spec = trainable_settings({"weights": None, **json.loads(args.e2e_backbone)})
     backbones = {cam: backbone_from_config(spec) for cam in CAMS}
     episodes = _episodes(args)
-    policy = build_policy("e2e", cameras=CAMS, channels=backbones[CAMS[0]].out_channels, proprio_dim=9,
-                          action_dim=7, adapter_cfg={"num_keypoints": 16, "hidden_channels": args.policy_hidden},
-                          policy_cfg={"down_dims": tuple(args.down_dims)}, e2e_backbones=backbones)
-    policy.action_normalizer.fit(torch.cat([e["action"] for e in episodes]))
-    policy.proprio_normalizer.fit(torch.cat([e["observation"] for e in episodes]))
+    policy = _fit_normalizers(_policy(args, backbones[CAMS[0]].out_channels, action_dim=7, method="e2e",
+                                      e2e_backbones=backbones), episodes)
     loss = DiffusionPolicyLoss(policy).train()
     optim = torch.optim.AdamW([p for p in loss.parameters() if p.requires_grad], lr=3e-4)
     rb = make_sequence_buffer(episodes, keys=[(c, "pixels") for c in CAMS] + ["observation"],
@@ -220,9 +222,7 @@ def bench_policy_flops(args) -> dict:
                             "observation": torch.randn(args.length, 9, generator=g),
                             "action": torch.rand(args.length, 7, generator=g) * 2 - 1}, batch_size=[args.length])
                 for _ in range(args.episodes)]
-    policy = _policy(args, c, action_dim=7)
-    policy.action_normalizer.fit(torch.cat([e["action"] for e in episodes]))
-    policy.proprio_normalizer.fit(torch.cat([e["observation"] for e in episodes]))
+    policy = _fit_normalizers(_policy(args, c, action_dim=7), episodes)
     loss = DiffusionPolicyLoss(policy)
     params = [p for p in loss.parameters() if p.requires_grad]
     optim = torch.optim.AdamW(params, lr=3e-4, weight_decay=1e-6, fused=True)

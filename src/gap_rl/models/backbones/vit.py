@@ -65,7 +65,7 @@ class ViTBackbone(Backbone):
     @classmethod
     def check_settings(cls, variant: str, **settings) -> None:
         super().check_settings(variant, **settings)
-        patch = VIT_VARIANTS[variant][0]["patch_size"]
+        patch = cls.variants[variant][0]["patch_size"]
         if settings.get("input_size", 224) % patch != 0:
             raise ValueError(f"{variant}: input_size {settings['input_size']} is not a multiple of the patch size {patch}")
 
