@@ -35,6 +35,14 @@ def test_bad_entries_are_refused_with_their_dotted_key(raw, message):
         experiment.validate_run(raw)
 
 
+def test_weights_that_name_no_file_are_refused_with_the_accepted_values(tmp_path):
+    with pytest.raises(ValueError, match="'weights': 'random' is neither 'pretrained', null"):
+        experiment.validate_run({"weights": "random"})
+    ckpt = tmp_path / "r18.pth"
+    ckpt.write_bytes(b"x")
+    experiment.validate_run({"weights": str(ckpt), "backbone": "resnet18", "method": "ss"})  # a file: read later
+
+
 def test_defaults_fill_what_is_not_given_and_ints_are_accepted_as_floats():
     cfg = RunConfig.from_dict({"proxy": {"lambda_div": 3}, "train": {"steps": 7}})
     assert cfg.proxy.lambda_div == 3.0 and isinstance(cfg.proxy.lambda_div, float)

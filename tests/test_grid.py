@@ -234,6 +234,18 @@ def test_expansion_axes_root_axis_include_exclude(tmp_path):
     assert gap.config["x"] == {"a": 1, "b": 3}  # include starts from base, not from the product
 
 
+def test_a_grid_file_outside_the_repo_extends_a_shipped_grid_by_name(tmp_path):
+    """A user's own grid file can build on `paper` or `smoke` without copying them."""
+    (tmp_path / "mine.yaml").write_text(yaml.safe_dump({"extends": ["smoke"], "axes": {"method": ["ss"], "seed": [3]}}))
+    mine, smoke = load_grid(tmp_path / "mine.yaml"), load_grid("smoke")
+    (run,) = mine.runs
+    (smoke_ss,) = [r for r in smoke.runs if r.config["method"] == "ss"]
+    assert run.config == {**smoke_ss.config, "seed": 3}
+    (tmp_path / "typo.yaml").write_text(yaml.safe_dump({"extends": ["smokey"]}))
+    with pytest.raises(GridError, match="extends: cannot find 'smokey'.*configs/grids/smokey"):
+        load_grid(tmp_path / "typo.yaml")
+
+
 @pytest.mark.parametrize(
     "data, key",
     [

@@ -77,7 +77,8 @@ def validate_run(cfg: dict) -> None:
     check_backbone_kwargs(cfg["backbone"], cfg["backbone_kwargs"], where="run config 'backbone_kwargs'")
     weights = cfg["weights"]
     if weights not in (None, "pretrained") and not Path(weights).is_file():
-        raise ValueError(f"run config 'weights': checkpoint file {weights} does not exist")
+        raise ValueError(f"run config 'weights': {weights!r} is neither 'pretrained', null (random init) "
+                         "nor an existing checkpoint file")
     method = METHODS[cfg["method"]]
     if method.reads_proxy:
         proxy = cfg["proxy"]

@@ -279,7 +279,9 @@ def _resolve_extends(entry: str, grid_file: Path | None) -> Path:
     else:
         if grid_file is not None:
             cands += [grid_file.parent / p, grid_file.parent.parent / p]
-        cands += [Path.cwd() / "configs" / p, REPO_ROOT / "configs" / p]
+        for configs in dict.fromkeys([Path.cwd() / "configs", REPO_ROOT / "configs"]):
+            cands += [configs / p, configs / "grids" / p]
+    cands = list(dict.fromkeys(cands))
     for c in cands:
         for cand in (c, c.with_name(c.name + ".yaml")):
             if cand.is_file():
