@@ -28,6 +28,7 @@ from gap_rl.grid.launchers import InlineLauncher, ProcessLauncher, make_launcher
 from gap_rl.grid.runner import (artifacts_to_build, execute_plan, format_plan, make_plan, prepare_runs, run_progress,
                               run_status,
                                  training_speed)
+from gap_rl.grid.plumbing import plumbing_grid
 from gap_rl.grid.spec import GridError, expand_grid, filter_runs, keys_no_run_sets, load_grid, parse_filters, run_id
 
 REPO = Path(__file__).resolve().parents[1]
@@ -973,6 +974,53 @@ def test_other_grids_validate_with_real_api(name):
     if not ok:
         pytest.skip(f"real experiment API unavailable: {why}")
     make_plan(load_grid(name), real_api())
+
+
+def test_plumbing_runs_each_table_one_cell_once_at_toy_sizes():
+    paper = load_grid("paper")
+    small = plumbing_grid(paper)
+    assert small.name == "paper_plumbing"
+    cells = {(r.config["task"], r.config["method"], r.config["backbone"]) for r in paper.runs}
+    assert sorted((r.config["task"], r.config["method"], r.config["backbone"]) for r in small.runs) == sorted(cells)
+    assert not {r.id for r in small.runs} & {r.id for r in paper.runs}  # never mixed with the grid's results
+    for run in small.runs:
+        c = run.config
+        assert c["weights"] is None and (c["num_demos"], c["seed"]) == (2, 0)
+        assert c["train"]["steps"] == 3 and c["train"]["epochs"] is None and c["proxy"]["steps"] == 3
+        assert c["adapter"]["num_keypoints"] == 16 and c["proxy"]["terms"] == ["center", "spread", "div"]
+        assert run.id == run_id(c)
+    only_can = plumbing_grid(paper, filter_runs(paper.runs, parse_filters(["task=can"])))
+    assert {r.config["task"] for r in only_can.runs} == {"can"} and len(only_can.runs) == 6
+
+
+def test_plumbing_keeps_snapshots_and_batched_evaluation_at_their_smallest():
+    for run in plumbing_grid(load_grid("curve")).runs:
+        assert run.config["train"]["snapshot_at"] == [2] and run.config["train"]["steps"] == 3
+    (cell,) = plumbing_grid(load_grid("gpu_cell")).runs
+    assert cell.config["eval"]["num_envs"] == 2 and cell.config["eval"]["episodes"] == 2
+    assert cell.config["eval"]["parallel_envs"] is True
+    for run in plumbing_grid(load_grid("smoke")).runs:
+        assert "num_envs" not in run.config["eval"] and run.config["eval"]["episodes"] == 1
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED))
+def test_every_shipped_grid_at_plumbing_sizes_validates_with_real_api(name):
+    ok, why = real_api_available()
+    if not ok:
+        pytest.skip(f"real experiment API unavailable: {why}")
+    make_plan(plumbing_grid(load_grid(name)), real_api())
+
+
+def test_plumbing_flag_runs_the_shrunk_grid_into_its_own_folder(tmp_path):
+    grid_file = write_grid(tmp_path, smoke_like())
+    out = cli("--grid", str(grid_file), "--api", "test_grid:FAKE_API", "--results-root", str(tmp_path / "r"),
+              "--plumbing", "--only", "method=ss", "--no-report")
+    assert out.returncode == 0, out.stderr
+    assert "grid fake_smoke_plumbing: 1 run(s) finished" in out.stdout  # 2 demo counts x 2 seeds -> one run
+    (result,) = (tmp_path / "r" / "fake_smoke_plumbing").glob("*/result.json")
+    cfg = json.loads(result.read_text())["config"]
+    assert cfg["method"] == "ss" and cfg["train"]["steps"] == 3 and cfg["eval"]["episodes"] == 1
+    assert not (tmp_path / "r" / "fake_smoke").exists()
 
 
 def test_dry_run_without_api_lists_runs(tmp_path):

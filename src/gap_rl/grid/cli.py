@@ -11,6 +11,7 @@ from pathlib import Path
 
 from gap_rl.grid.api import ApiUnavailable, load_api, real_api_available
 from gap_rl.devices import DeviceError, check_device_name
+from gap_rl.grid.plumbing import plumbing_grid
 from gap_rl.grid.spec import GridError, filter_runs, keys_no_run_sets, load_grid, parse_filters, with_where
 from gap_rl.numerics import CpuIsaError, pin_cpu_isa
 
@@ -60,6 +61,10 @@ def _run_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default=None,
                    help="run every model on this device ('auto', 'cpu', 'cuda', 'cuda:N'), overriding the grid's "
                         "'device'; where a run executes is not part of its id, so finished runs still count")
+    p.add_argument("--plumbing", action="store_true",
+                   help="run each distinct run of the grid once at toy sizes (random-init backbones, 2 demos, "
+                        "3 steps, 1 episode) into <results-root>/<grid>_plumbing/: checks that every run gets "
+                        "through on this machine before the real grid; its numbers mean nothing")
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     p.add_argument("--no-progress", action="store_true",
                    help="no progress bars: neither the grid's nor its runs' stages' (local workers)")
@@ -163,6 +168,9 @@ def run_main(argv: list[str] | None = None) -> int:
     except (GridError, DeviceError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if args.plumbing:
+        grid = plumbing_grid(grid, runs)
+        runs = grid.runs
     results_dir = args.results_root / grid.name
     shared_dir = args.shared_dir or args.results_root / "_shared"
 
