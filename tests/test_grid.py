@@ -608,7 +608,13 @@ def test_ray_launcher_local_instance(tmp_path):
 
 SHIPPED = {"default": 6, "default_8seeds": 16, "default_15demos": 26, "default_afa": 15, "default_afa30": 15, "default_afa_narrow": 20, "curve": 2, "square_curve": 2, "square_5seeds": 10, "tool_hang_curve": 2, "tool_hang_16k": 2, "tool_hang_16k_3seeds": 6, "smoke": 2,
            "stack_cube": 6, "stack_cube_curve": 2, "stack_cube_ee_curve": 2, "stack_cube_ee_100": 4, "stack_cube_ee_128": 2, "stack_cube_ee_proxy": 4, "stack_cube_ee_proxy_4k": 1, "stack_cube_ee_scenes": 3, "stack_cube_ee_scenes_3seeds": 6, "stack_cube_ee_scenes_5seeds": 10, "stack_cube_ee_scenes_16k": 2, "stack_cube_ee_scenes_place_sphere": 6, "stack_cube_ee_scenes_50demos": 20, "stack_cube_ee_scenes_loss": 15, "stack_cube_ee_scenes_dmin": 6, "stack_cube_ee_scenes_afa": 15, "paper": 288, "square_100": 9, "loss_ablation": 21,
-           "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78}
+           "proxy_ablation": 72, "pretrain_ablation": 15, "backbone_ablation": 78,
+           "default_e2e": 15, "default_e2e84": 15, "default_scenes": 15, "square_scenes": 15,
+           "square_scenes_cover": 20, "gpu_cell": 1}
+
+
+def test_every_grid_file_is_among_the_shipped_grids_checked_here():
+    assert {p.stem for p in (REPO / "configs" / "grids").glob("*.yaml")} == set(SHIPPED)
 
 
 @pytest.mark.parametrize("name, count", sorted(SHIPPED.items()))
@@ -687,6 +693,18 @@ def test_default_e2e_adds_end_to_end_lite0_to_the_15_demo_runs():
     gap = next(c for c in fifteen.values() if c["method"] == "gap" and c["seed"] == 0)
     # only the method differs from the GAP arm: same backbone (pretrained Lite0), demos, budget, episodes
     assert {**new[0], "method": "gap"} == {**gap, "seed": new[0]["seed"]}
+
+
+def test_default_e2e84_is_default_e2e_with_the_trained_backbone_at_the_frames_own_size():
+    fifteen = {r.id for r in load_grid("default_15demos").runs if r.config["num_demos"] == 15}
+    at168 = {r.config["seed"]: r.config for r in load_grid("default_e2e").runs if r.config["method"] == "e2e"}
+    grid = load_grid("default_e2e84")
+    assert grid.name == "default" and {r.id for r in grid.runs if r.config["method"] != "e2e"} == fifteen
+    new = [r.config for r in grid.runs if r.config["method"] == "e2e"]
+    assert sorted(c["seed"] for c in new) == list(range(5))
+    for cfg in new:
+        assert cfg["backbone_kwargs"] == {**at168[cfg["seed"]]["backbone_kwargs"], "input_size": cfg["data"]["image_size"]}
+        assert {**cfg, "backbone_kwargs": at168[cfg["seed"]]["backbone_kwargs"]} == at168[cfg["seed"]]
 
 
 def test_default_afa30_is_default_afa_at_30_demos_beside_the_8_seed_runs():
