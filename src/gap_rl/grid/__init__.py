@@ -1,7 +1,7 @@
 """Experiment grids: expand grid files into runs, execute them resumably, report.
 
 ``spec`` (grid files, run ids), ``runner`` (plan + execution), ``launchers`` (local
-processes, Ray), ``report`` (paper-layout tables and plots), ``cli`` (bench/*.py).
+processes, Ray), ``plumbing`` (a grid's runs at toy sizes), ``report`` (paper-layout tables and plots), ``cli`` (bench/*.py).
 Importing this package does not import torch or the experiment code.
 """
 

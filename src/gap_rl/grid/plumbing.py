@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from gap_rl.grid.spec import Grid, Run, config_hash, deep_merge, get_path, run_id
 
-__all__ = ["PLUMBING_SIZES", "PLUMBING_SUFFIX", "plumbing_grid"]
+__all__ = ["PLUMBING_SIZES", "PLUMBING_SUFFIX", "plumbing_config", "plumbing_grid"]
 
 PLUMBING_SUFFIX = "_plumbing"
 
