@@ -16,7 +16,7 @@ Nothing here imports torch or the experiment code.
 
 from __future__ import annotations
 
-from gap_rl.grid.spec import Grid, Run, config_hash, deep_merge, get_path, run_id
+from gap_rl.grid.spec import Grid, Run, deep_merge, distinct_runs, get_path
 
 __all__ = ["PLUMBING_SIZES", "PLUMBING_SUFFIX", "plumbing_config", "plumbing_grid"]
 
@@ -54,12 +54,8 @@ def plumbing_config(cfg: dict) -> dict:
 def plumbing_grid(grid: Grid, runs: list[Run] | None = None) -> Grid:
     """``runs`` (default: all of ``grid``'s) shrunk by :func:`plumbing_config`, each distinct
     shrunk config once, in the grid's order, as the grid ``<name>_plumbing``."""
-    shrunk: dict[str, Run] = {}
-    for run in grid.runs if runs is None else runs:
-        cfg = plumbing_config(run.config)
-        rid = run_id(cfg)
-        shrunk.setdefault(rid, Run(config=cfg, id=rid, hash=config_hash(cfg)))
-    return Grid(name=grid.name + PLUMBING_SUFFIX, source=grid.source, runs=list(shrunk.values()),
+    shrunk = distinct_runs([plumbing_config(run.config) for run in (grid.runs if runs is None else runs)])
+    return Grid(name=grid.name + PLUMBING_SUFFIX, source=grid.source, runs=shrunk,
                 description=f"{grid.name} at plumbing sizes (random-init backbones, toy budgets): "
                             "checks every run gets through; its numbers mean nothing",
                 report=grid.report)

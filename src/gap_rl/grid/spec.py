@@ -44,6 +44,7 @@ __all__ = [
     "config_hash",
     "dotted_paths",
     "deep_merge",
+    "distinct_runs",
     "expand_grid",
     "find_grid_file",
     "get_path",
@@ -279,7 +280,7 @@ def _resolve_extends(entry: str, grid_file: Path | None) -> Path:
     else:
         if grid_file is not None:
             cands += [grid_file.parent / p, grid_file.parent.parent / p]
-        for configs in dict.fromkeys([Path.cwd() / "configs", REPO_ROOT / "configs"]):
+        for configs in (Path.cwd() / "configs", REPO_ROOT / "configs"):
             cands += [configs / p, configs / "grids" / p]
     cands = list(dict.fromkeys(cands))
     for c in cands:
@@ -355,13 +356,7 @@ def expand_grid(data: dict, name: str, source: Path | None = None) -> Grid:
             raise GridError(f"exclude[{i}]: must be a non-empty mapping")
     configs = [c for c in configs if not any(matches(c, ex) for ex in excludes)]
 
-    runs, seen = [], set()
-    for cfg in configs:
-        h = config_hash(cfg)
-        if h in seen:
-            continue
-        seen.add(h)
-        runs.append(Run(config=cfg, id=run_id(cfg), hash=h))
+    runs = distinct_runs(configs)
     report = data.get("report") or {}
     if not isinstance(report, dict):
         raise GridError(f"{name}: report must be a mapping")
@@ -372,6 +367,16 @@ def expand_grid(data: dict, name: str, source: Path | None = None) -> Grid:
         description=str(data.get("description") or ""),
         report=report,
     )
+
+
+def distinct_runs(configs: list[dict]) -> list[Run]:
+    """One :class:`Run` per distinct config (by :func:`config_hash`), in first-seen order."""
+    runs: dict[str, Run] = {}
+    for cfg in configs:
+        h = config_hash(cfg)
+        if h not in runs:
+            runs[h] = Run(config=cfg, id=run_id(cfg), hash=h)
+    return list(runs.values())
 
 
 def load_grid(name_or_path: str | Path) -> Grid:
